@@ -1,0 +1,1 @@
+"""SAC and DDPG: networks, policies and the actor-critic update with value expansion."""

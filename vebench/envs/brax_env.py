@@ -1,0 +1,122 @@
+"""Brax 0.14 PipelineEnvs behind vebench's `Env` interface, with oracle restore from (q, qd)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from vebench.envs.core import Env, EnvState
+
+
+def _terminated_inverted_pendulum(obs: jax.Array) -> jax.Array:
+    return jnp.abs(obs[..., 1]) > 0.2
+
+
+def _terminated_hopper(obs: jax.Array) -> jax.Array:
+    # obs = [torso z, q[2:] (angles), clip(qd, -10, 10)]. Brax also ends the episode when any
+    # |q[2:]| or |qd| exceeds 100; the clipped velocities cannot show |qd| > 100, so that rare
+    # case is the one the observation cannot reproduce.
+    z, angle = obs[..., 0], obs[..., 1]
+    healthy = (z > 0.7) & (angle > -0.2) & (angle < 0.2) & jnp.all(jnp.abs(obs[..., 1:]) < 100.0, -1)
+    return ~healthy
+
+
+def _terminated_walker2d(obs: jax.Array) -> jax.Array:
+    z, angle = obs[..., 0], obs[..., 1]
+    healthy = (z > 0.8) & (z < 2.0) & (angle > -1.0) & (angle < 1.0)
+    return ~healthy
+
+
+def _terminated_never(obs: jax.Array) -> jax.Array:
+    return jnp.zeros(obs.shape[:-1], dtype=bool)
+
+
+def _terminated_cartpole_swingup(obs: jax.Array) -> jax.Array:
+    from vebench.envs.cartpole_swingup import terminated
+
+    return terminated(obs)
+
+
+TERMINATION_FNS = {
+    "inverted_pendulum": _terminated_inverted_pendulum,
+    "cartpole_swingup": _terminated_cartpole_swingup,
+    "hopper": _terminated_hopper,
+    "walker2d": _terminated_walker2d,
+    "halfcheetah": _terminated_never,
+}
+
+
+class BraxEnv(Env):
+    """A Brax PipelineEnv with action repeat and oracle access.
+
+    `step` repeats the action `action_repeat` times with Brax's own `step` (so reward and
+    termination are exactly the environment's), sums the rewards, and freezes the state after a
+    terminal control step, as Brax's EpisodeWrapper does.
+    """
+
+    def __init__(self, name: str, brax_env, *, backend: str, action_repeat: int,
+                 episode_length: int):
+        self.name = name
+        self.backend = backend
+        self.action_repeat = action_repeat
+        self.episode_length = episode_length
+        self._env = brax_env
+        self._terminated = TERMINATION_FNS[name]
+
+    @property
+    def obs_size(self) -> int:
+        return int(self._env.observation_size)
+
+    @property
+    def action_size(self) -> int:
+        return int(self._env.action_size)
+
+    @property
+    def q_size(self) -> int:
+        return int(self._env.sys.q_size())
+
+    @property
+    def qd_size(self) -> int:
+        return int(self._env.sys.qd_size())
+
+    @property
+    def dt(self) -> float:
+        """Seconds of simulated time per agent step."""
+        return float(self._env.dt) * self.action_repeat
+
+    def reset(self, key: jax.Array) -> EnvState:
+        sim = self._env.reset(key)
+        return EnvState(sim=sim, obs=sim.obs, t=jnp.zeros((), jnp.int32))
+
+    def step(self, state: EnvState, action: jax.Array):
+        def control_step(carry, _):
+            sim, total, done = carry
+            nxt = self._env.step(sim, action)
+            total = total + jnp.where(done, 0.0, nxt.reward)
+            nxt = jax.tree.map(lambda old, new: jnp.where(done, old, new), sim, nxt)
+            return (nxt, total, done | (nxt.done > 0)), None
+
+        start = (state.sim.replace(done=jnp.zeros_like(state.sim.done)),
+                 jnp.zeros(()), jnp.zeros((), bool))
+        (sim, reward, terminated), _ = jax.lax.scan(control_step, start, None,
+                                                    length=self.action_repeat)
+        return EnvState(sim=sim, obs=sim.obs, t=state.t), reward, terminated
+
+    def physics(self, state: EnvState):
+        return state.sim.pipeline_state.q, state.sim.pipeline_state.qd
+
+    def restore(self, q: jax.Array, qd: jax.Array) -> EnvState:
+        # Brax's reset builds the metrics/info containers each env's step expects; we take that
+        # structure (zeroed) and replace the physics. The unused reset physics is dead code to XLA.
+        template = self._env.reset(jax.random.PRNGKey(0))
+        pipeline_state = self._env.pipeline_init(q, qd)
+        obs = self._env._get_obs(pipeline_state)
+        sim = template.replace(
+            pipeline_state=pipeline_state, obs=obs,
+            reward=jnp.zeros_like(template.reward), done=jnp.zeros_like(template.done),
+            metrics=jax.tree.map(jnp.zeros_like, template.metrics),
+            info=jax.tree.map(jnp.zeros_like, template.info))
+        return EnvState(sim=sim, obs=obs, t=jnp.zeros((), jnp.int32))
+
+    def terminated(self, obs: jax.Array) -> jax.Array:
+        return self._terminated(obs)

@@ -1,0 +1,169 @@
+"""`RunSpec`: every knob of one training run, validated, with per-environment defaults resolved.
+
+A spec with ``None`` fields is *partial*; `resolve` fills them from the environment's defaults
+(the paper's hyperparameter table). The resolved spec plus the seed determine a run completely, and
+`run_id` is a stable hash of exactly that.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from typing import Any
+
+from vebench.envs import ENV_DEFAULTS, ENV_NAMES, BACKENDS
+
+AGENTS = ("sac", "ddpg")
+EXPANSIONS = ("none", "critic", "actor", "retrace")
+MODELS = ("none", "oracle", "learned")
+
+
+class SpecError(ValueError):
+    """A run specification that cannot run; the message names the bad value and what is allowed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSpec:
+    """One training run (all seeds of a seed group share it).
+
+    env, agent ('sac' | 'ddpg'), expansion ('none' | 'critic' | 'actor' | 'retrace'),
+    model ('none' | 'oracle' | 'learned'; 'none' for model-free runs), horizon H >= 0 (model
+    steps for CE/AE, extra replay steps for Retrace), particles P >= 1 (targets averaged).
+    Budget and environment fields default to the environment's row of the paper's table.
+    """
+
+    env: str = "inverted_pendulum"
+    agent: str = "sac"
+    expansion: str = "none"
+    model: str = "none"
+    horizon: int = 0
+    particles: int = 1
+    # Budget and environment settings (None: the environment's default).
+    steps: int | None = None
+    num_envs: int | None = None
+    min_replay: int | None = None
+    batch_size: int | None = None
+    discount: float | None = None
+    action_repeat: int | None = None
+    episode_length: int | None = None
+    backend: str | None = None
+    replay_size: int = 1_000_000
+    evals: int = 10                  # evaluation points over the run
+    eval_episodes: int = 128         # parallel evaluation episodes
+    # Agent.
+    actor_lr: float = 3e-4
+    critic_lr: float = 3e-4
+    alpha_lr: float = 5e-5
+    init_alpha: float = 1.0
+    target_entropy_scale: float = -0.5  # target entropy = scale * |A|
+    tau: float = 0.005
+    hidden: tuple[int, ...] = (256, 256)
+    ddpg_noise: float = 0.1
+    retrace_lambda: float = 1.0
+    # Learned model.
+    ensemble_size: int = 5
+    model_hidden: tuple[int, ...] = (256, 256, 256, 256)
+    model_lr: float = 1e-3
+    model_batch_size: int = 256
+    model_pretrain_steps: int = 1000
+    model_updates_per_step: int = 1
+
+    def resolve(self) -> "RunSpec":
+        """Fill environment defaults, then validate; raises `SpecError`."""
+        if self.env not in ENV_DEFAULTS:
+            raise SpecError(f"unknown environment {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        d = ENV_DEFAULTS[self.env]
+        filled = {f: getattr(d, f) for f in ("steps", "num_envs", "min_replay", "batch_size",
+                                             "discount", "action_repeat", "episode_length",
+                                             "backend") if getattr(self, f) is None}
+        spec = dataclasses.replace(self, **filled)
+        spec.validate()
+        return spec
+
+    def validate(self) -> None:
+        """Raise `SpecError` naming the first bad value and what is allowed."""
+        choice = {"agent": AGENTS, "expansion": EXPANSIONS, "model": MODELS}
+        for name, allowed in choice.items():
+            if getattr(self, name) not in allowed:
+                raise SpecError(f"unknown {name} {getattr(self, name)!r}; allowed: "
+                                f"{', '.join(allowed)}")
+        if self.env not in ENV_DEFAULTS:
+            raise SpecError(f"unknown environment {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        if self.horizon < 0:
+            raise SpecError(f"horizon must be >= 0, got {self.horizon}")
+        if self.particles < 1:
+            raise SpecError(f"particles must be >= 1, got {self.particles}")
+        for name in ("steps", "num_envs", "min_replay", "batch_size", "action_repeat",
+                     "episode_length", "replay_size", "evals", "eval_episodes", "ensemble_size",
+                     "model_batch_size"):
+            value = getattr(self, name)
+            if value is not None and value <= 0:
+                raise SpecError(f"{name} must be a positive integer, got {value}")
+        if self.discount is not None and not 0.0 <= self.discount < 1.0:
+            raise SpecError(f"discount must be in [0, 1), got {self.discount}")
+        if self.backend is not None and self.env != "point_mass" and self.backend not in BACKENDS:
+            raise SpecError(f"unknown backend {self.backend!r}; allowed: {', '.join(BACKENDS)}")
+        model_based = self.expansion in ("critic", "actor")
+        if model_based and self.model == "none":
+            raise SpecError(f"expansion {self.expansion!r} needs a model; allowed: oracle, learned")
+        if not model_based and self.model != "none":
+            raise SpecError(f"expansion {self.expansion!r} uses no model, got model "
+                            f"{self.model!r}; allowed: none")
+        if self.expansion == "none" and self.horizon != 0:
+            raise SpecError(f"expansion 'none' needs horizon 0, got {self.horizon}; "
+                            "use critic, actor or retrace for H > 0")
+        if self.steps is not None and self.min_replay is not None and self.num_envs is not None:
+            if self.min_replay >= self.steps:
+                raise SpecError(f"min_replay ({self.min_replay}) must be below steps "
+                                f"({self.steps})")
+            if self.min_replay // self.num_envs < self.horizon + 1:
+                raise SpecError(f"min_replay ({self.min_replay}) too small for windows of "
+                                f"horizon {self.horizon} with {self.num_envs} envs")
+
+    @property
+    def method(self) -> str:
+        """A short label: 'sac', 'sac-ce-oracle', 'ddpg-retrace', ... (H shown separately)."""
+        if self.expansion == "none":
+            return self.agent
+        short = {"critic": "ce", "actor": "ae", "retrace": "retrace"}[self.expansion]
+        suffix = f"-{self.model}" if self.model != "none" else ""
+        return f"{self.agent}-{short}{suffix}"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v
+                for k, v in dataclasses.asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "RunSpec":
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - fields)
+        if unknown:
+            raise SpecError(f"unknown spec key {unknown[0]!r}; allowed: {', '.join(sorted(fields))}")
+        data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**data)
+
+
+def run_id(spec: RunSpec, seed: int) -> str:
+    """A stable 12-hex-digit id of (resolved spec, seed)."""
+    payload = json.dumps({"spec": spec.to_dict(), "seed": seed}, sort_keys=True)
+    return hashlib.sha256(payload.encode()).hexdigest()[:12]
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0,1,2' or '0-3' -> [0, 1, 2(, 3)]; raises SpecError on anything else."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if "-" in part[1:]:
+                lo, hi = part.split("-", 1)
+                seeds.extend(range(int(lo), int(hi) + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise SpecError(f"bad seeds {text!r}; allowed: comma-separated non-negative integers "
+                        "or ranges like 0-3") from None
+    if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise SpecError(f"bad seeds {text!r}; allowed: distinct non-negative integers")
+    return seeds

@@ -1,0 +1,264 @@
+"""`make_train(spec) -> Trainer`: one run as a few jitted programs, vmapped over seeds.
+
+A run is: `init` (networks, replay, environments), `prefill` (uniform-random actions until the
+replay holds `min_replay` transitions, then the learned model's pre-training), and `evals`
+log intervals. Each interval is ONE jitted `lax.scan` over collection steps; every collection step
+steps `num_envs` environments once, trains the learned model `model_updates_per_step` times and
+makes `num_envs` agent updates (one gradient update per real transition). Evaluation is its own
+program. Every program takes and returns a `TrainState` with a leading seed axis, so
+`Trainer.train([0, 1, 2, 3])` runs four seeds as one program.
+
+A seed whose losses or parameters become NaN/inf is marked diverged at that update and its
+parameters stop changing; the other seeds carry on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from vebench import replay as rb
+from vebench.agents import policies
+from vebench.agents.actor_critic import ActorCritic, AgentConfig, AgentState
+from vebench.agents.networks import Normalizer
+from vebench.dynamics import LearnedDynamics, OracleDynamics
+from vebench.ensemble import Ensemble
+from vebench.envs import EnvState, make_env, Transition
+from vebench.envs.core import step_and_reset
+from vebench.spec import RunSpec
+
+INTERVAL_METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "critic_grad_mean",
+                    "critic_grad_std", "actor_grad_mean", "actor_grad_std")
+
+
+@struct.dataclass
+class TrainState:
+    agent: AgentState
+    obs_norm: Normalizer
+    replay: rb.Replay
+    env_state: EnvState      # [num_envs]
+    model: Any               # EnsembleState for the learned model, else an empty dict
+    key: jax.Array
+    diverged: jax.Array      # bool []
+    env_steps: jax.Array     # int32 [] real agent steps so far (all envs)
+
+
+@dataclasses.dataclass
+class TrainResult:
+    """Metrics per log interval: each array is [intervals, seeds]; times are seconds."""
+
+    seeds: list[int]
+    metrics: dict[str, np.ndarray]
+    compile_s: float
+    phase_s: dict[str, float]
+
+
+def _all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+def _tree_where(cond, new, old):
+    return jax.tree.map(lambda n, o: jnp.where(cond, n, o), new, old)
+
+
+class Trainer:
+    """The compiled programs of one resolved `RunSpec`."""
+
+    def __init__(self, spec: RunSpec):
+        spec = spec.resolve()
+        self.spec = spec
+        self.env = make_env(spec.env, backend=spec.backend, action_repeat=spec.action_repeat,
+                            episode_length=spec.episode_length)
+        env = self.env
+        self.ensemble = None
+        model = None
+        if spec.model == "learned":
+            self.ensemble = Ensemble(env.obs_size, env.action_size, members=spec.ensemble_size,
+                                     hidden=spec.model_hidden, learning_rate=spec.model_lr)
+            model = LearnedDynamics(env, self.ensemble)
+        elif spec.model == "oracle":
+            model = OracleDynamics(env)
+        config = AgentConfig(
+            agent=spec.agent, expansion=spec.expansion, horizon=spec.horizon,
+            particles=spec.particles, discount=spec.discount, tau=spec.tau,
+            actor_lr=spec.actor_lr, critic_lr=spec.critic_lr, alpha_lr=spec.alpha_lr,
+            init_alpha=spec.init_alpha,
+            target_entropy=spec.target_entropy_scale * env.action_size,
+            ddpg_noise=spec.ddpg_noise, retrace_lambda=spec.retrace_lambda, hidden=spec.hidden)
+        self.agent = ActorCritic(config, env.obs_size, env.action_size, model)
+        E = spec.num_envs
+        self.prefill_iters = math.ceil(spec.min_replay / E)
+        train_iters = max(math.ceil((spec.steps - self.prefill_iters * E) / E), 1)
+        self.iters_per_interval = math.ceil(train_iters / spec.evals)
+        self.window = spec.horizon + 1 if spec.expansion == "retrace" else 1
+        self.replay_rows = max(min(spec.replay_size, spec.steps) // E, self.prefill_iters + 1)
+        self._programs: dict[str, Callable] = {}
+
+    # ----- single-seed pieces (vmapped and jitted in `_program`) ------------------------------
+    def _init(self, key) -> TrainState:
+        env, E = self.env, self.spec.num_envs
+        agent_key, env_key, model_key, key = jax.random.split(key, 4)
+        env_state = jax.vmap(env.reset)(jax.random.split(env_key, E))
+        q, qd = jax.vmap(env.physics)(env_state)
+        example = Transition(
+            obs=env_state.obs, action=jnp.zeros((E, env.action_size)), reward=jnp.zeros(E),
+            next_obs=env_state.obs, terminated=jnp.zeros(E, bool), truncated=jnp.zeros(E, bool),
+            q=q, qd=qd, next_q=q, next_qd=qd, behaviour_logp=jnp.zeros(E))
+        model = self.ensemble.init(model_key) if self.ensemble else {}
+        return TrainState(self.agent.init(agent_key), Normalizer.create(env.obs_size),
+                          rb.create(example, self.replay_rows), env_state, model, key,
+                          jnp.zeros((), bool), jnp.zeros((), jnp.int32))
+
+    def _collect(self, state: TrainState, random_actions: bool) -> TrainState:
+        env, E = self.env, self.spec.num_envs
+        key, act_key, reset_key = jax.random.split(state.key, 3)
+        obs = state.env_state.obs
+        if random_actions:
+            action = jax.random.uniform(act_key, (E, env.action_size), minval=-1.0, maxval=1.0)
+            logp = jnp.full((E,), policies.uniform_log_prob(env.action_size))
+        else:
+            action, logp = self.agent.explore(state.agent, state.obs_norm, obs, act_key)
+        step = lambda s, a, k, lp: step_and_reset(env, s, a, k, lp)  # noqa: E731
+        env_state, transition = jax.vmap(step)(state.env_state, action,
+                                               jax.random.split(reset_key, E), logp)
+        return state.replace(env_state=env_state, replay=rb.add(state.replay, transition),
+                             obs_norm=state.obs_norm.update(transition.obs), key=key,
+                             env_steps=state.env_steps + E)
+
+    def _fit_model(self, state: TrainState, updates: int) -> TrainState:
+        if self.ensemble is None or updates == 0:
+            return state
+        spec = self.spec
+
+        def one(model, key):
+            b = rb.sample_split(state.replay, key, (spec.ensemble_size, spec.model_batch_size),
+                                holdout=False)
+            new, loss = self.ensemble.update(model, b.obs, b.action, b.next_obs, b.reward)
+            return new, loss
+
+        key, sub = jax.random.split(state.key)
+        model, _ = jax.lax.scan(one, state.model, jax.random.split(sub, updates))
+        return state.replace(model=model, key=key)
+
+    def _update(self, state: TrainState):
+        spec = self.spec
+        key, sample_key, update_key = jax.random.split(state.key, 3)
+        if self.window > 1:
+            batch = rb.sample_windows(state.replay, sample_key, spec.batch_size, self.window)
+        else:
+            batch = rb.sample(state.replay, sample_key, spec.batch_size)
+        agent, metrics = self.agent.update(state.agent, state.obs_norm, batch, state.model,
+                                           update_key)
+        ok = _all_finite((metrics, agent.policy, agent.critic)) & ~state.diverged
+        agent = _tree_where(ok, agent, state.agent)
+        return state.replace(agent=agent, key=key, diverged=~ok), metrics
+
+    def _prefill(self, state: TrainState) -> TrainState:
+        state = jax.lax.scan(lambda s, _: (self._collect(s, True), None), state, None,
+                             length=self.prefill_iters)[0]
+        return self._fit_model(state, self.spec.model_pretrain_steps)
+
+    def _interval(self, state: TrainState):
+        E = self.spec.num_envs
+
+        def iteration(state, _):
+            state = self._collect(state, False)
+            state = self._fit_model(state, self.spec.model_updates_per_step)
+            state, metrics = jax.lax.scan(lambda s, _: self._update(s), state, None, length=E)
+            return state, jax.tree.map(jnp.mean, metrics)
+
+        state, metrics = jax.lax.scan(iteration, state, None, length=self.iters_per_interval)
+        metrics = {k: v.mean() for k, v in metrics.items()}
+        metrics["model_error"] = self._model_error(state)
+        metrics["diverged"] = state.diverged.astype(jnp.float32)
+        metrics["env_steps"] = state.env_steps.astype(jnp.float32)
+        return state, metrics
+
+    def _model_error(self, state: TrainState) -> jax.Array:
+        """Held-out one-step MSE of the learned model's mean next observation (NaN without one)."""
+        if self.ensemble is None:
+            return jnp.full((), jnp.nan)
+        b = rb.sample_split(state.replay, jax.random.fold_in(state.key, 7), (1024,), holdout=True)
+        return self.ensemble.one_step_error(state.model, b.obs, b.action, b.next_obs)
+
+    def _evaluate(self, state: TrainState) -> jax.Array:
+        """Mean undiscounted return of `eval_episodes` parallel episodes of the current policy."""
+        env, n = self.env, self.spec.eval_episodes
+        reset_key, act_key = jax.random.split(jax.random.fold_in(state.key, 11))
+        env_state = jax.vmap(env.reset)(jax.random.split(reset_key, n))
+
+        def step(carry, key):
+            env_state, total, alive = carry
+            action = self.agent.evaluate_action(state.agent, state.obs_norm, env_state.obs, key)
+            nxt, reward, terminated = jax.vmap(env.step)(env_state, action)
+            return (nxt, total + jnp.where(alive, reward, 0.0), alive & ~terminated), None
+
+        carry = (env_state, jnp.zeros(n), jnp.ones(n, bool))
+        (_, total, _), _ = jax.lax.scan(step, carry,
+                                        jax.random.split(act_key, env.max_episode_steps))
+        return total.mean()
+
+    # ----- compiled programs ------------------------------------------------------------------
+    def _program(self, name: str) -> Callable:
+        if name not in self._programs:
+            fn = {"init": self._init, "prefill": self._prefill, "interval": self._interval,
+                  "evaluate": self._evaluate}[name]
+            self._programs[name] = jax.jit(jax.vmap(fn))
+        return self._programs[name]
+
+    def train(self, seeds: list[int], on_interval: Callable[[int, dict], None] | None = None
+              ) -> TrainResult:
+        """Run every seed of `seeds` as one vmapped program; returns per-interval metrics.
+
+        Compile time is measured apart (ahead-of-time lowering and compiling of each program);
+        `phase_s` holds the wall time spent running prefill, the training intervals and the
+        evaluations.
+        """
+        keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds, jnp.uint32))
+        compile_s = 0.0
+
+        def compiled(name, *args):
+            nonlocal compile_s
+            t0 = time.perf_counter()
+            exe = self._program(name).lower(*args).compile()
+            compile_s += time.perf_counter() - t0
+            return exe
+
+        phase_s = {"prefill": 0.0, "train": 0.0, "evaluate": 0.0}
+        state = compiled("init", keys)(keys)
+        prefill = compiled("prefill", state)
+        t0 = time.perf_counter()
+        state = jax.block_until_ready(prefill(state))
+        phase_s["prefill"] += time.perf_counter() - t0
+        interval = compiled("interval", state)
+        evaluate = compiled("evaluate", state)
+        rows: list[dict[str, np.ndarray]] = []
+        for i in range(self.spec.evals):
+            t0 = time.perf_counter()
+            state, metrics = jax.block_until_ready(interval(state))
+            t1 = time.perf_counter()
+            eval_return = jax.block_until_ready(evaluate(state))
+            t2 = time.perf_counter()
+            phase_s["train"] += t1 - t0
+            phase_s["evaluate"] += t2 - t1
+            row = {k: np.asarray(v) for k, v in metrics.items()}
+            row["eval_return"] = np.asarray(eval_return)
+            row["time_train_s"] = np.full(len(seeds), t1 - t0)
+            row["time_eval_s"] = np.full(len(seeds), t2 - t1)
+            rows.append(row)
+            if on_interval is not None:
+                on_interval(i, row)
+        stacked = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+        return TrainResult(list(seeds), stacked, compile_s, phase_s)
+
+
+def make_train(spec: RunSpec) -> Trainer:
+    """The trainer of `spec` (resolved and validated); call `.train(seeds)`."""
+    return Trainer(spec)
