@@ -97,3 +97,13 @@ def test_reward_differentiable_wrt_action():
     g = reward_after(jnp.array([0.3]))
     assert g.shape == (1,)
     assert bool(jnp.all(jnp.isfinite(g))) and float(jnp.abs(g).sum()) > 0.0
+
+    def reward_fd(a):  # same rollout with the jitted step, for a central difference
+        s = s0
+        for _ in range(3):
+            s = STEP(s, jnp.array([a]))
+        return float(s.reward)
+
+    eps = 1e-2
+    fd = (reward_fd(0.3 + eps) - reward_fd(0.3 - eps)) / (2 * eps)
+    assert float(g[0]) == pytest.approx(fd, rel=0.05, abs=1e-4)

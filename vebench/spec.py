@@ -110,6 +110,9 @@ class RunSpec:
         if not model_based and self.model != "none":
             raise SpecError(f"expansion {self.expansion!r} uses no model, got model "
                             f"{self.model!r}; allowed: none")
+        if self.model == "oracle" and self.backend not in (None, "generalized", "analytic"):
+            raise SpecError(f"the oracle needs backend 'generalized' (its state is (q, qd)); "
+                            f"got backend {self.backend!r}")
         if self.expansion == "none" and self.horizon != 0:
             raise SpecError(f"expansion 'none' needs horizon 0, got {self.horizon}; "
                             "use critic, actor or retrace for H > 0")

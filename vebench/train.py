@@ -100,6 +100,7 @@ class Trainer:
         self.window = spec.horizon + 1 if spec.expansion == "retrace" else 1
         self.replay_rows = max(min(spec.replay_size, spec.steps) // E, self.prefill_iters + 1)
         self._programs: dict[str, Callable] = {}
+        self._executables: dict[tuple[str, int], Callable] = {}
 
     # ----- single-seed pieces (vmapped and jitted in `_program`) ------------------------------
     def _init(self, key) -> TrainState:
@@ -225,11 +226,15 @@ class Trainer:
         compile_s = 0.0
 
         def compiled(name, *args):
+            # Compiled once per (program, number of seeds) and kept: a second `train` call with
+            # as many seeds reuses the executables.
             nonlocal compile_s
-            t0 = time.perf_counter()
-            exe = self._program(name).lower(*args).compile()
-            compile_s += time.perf_counter() - t0
-            return exe
+            if (name, len(seeds)) not in self._executables:
+                t0 = time.perf_counter()
+                exe = self._program(name).lower(*args).compile()
+                compile_s += time.perf_counter() - t0
+                self._executables[(name, len(seeds))] = exe
+            return self._executables[(name, len(seeds))]
 
         phase_s = {"prefill": 0.0, "train": 0.0, "evaluate": 0.0}
         state = compiled("init", keys)(keys)

@@ -27,6 +27,11 @@ class MLP(nn.Module):
         return nn.Dense(self.out)(x)
 
 
+# Bounds of the pre-tanh log standard deviation. The lower bound also bounds log pi of saturated
+# actions, whose tanh Jacobian term otherwise makes entropy targets explode.
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
+
+
 class PolicyNet(nn.Module):
     """obs [..., O] -> (mean [..., A], log_std [..., A]) of the pre-tanh Gaussian."""
 
@@ -37,7 +42,7 @@ class PolicyNet(nn.Module):
     def __call__(self, obs: jax.Array):
         out = MLP(self.hidden, 2 * self.action_size)(obs)
         mean, log_std = jnp.split(out, 2, axis=-1)
-        return mean, jnp.clip(log_std, -10.0, 2.0)
+        return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
 
 
 class DoubleQ(nn.Module):

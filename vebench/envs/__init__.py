@@ -5,10 +5,15 @@ Defaults come from the paper's hyperparameter table (``shared/reference/hyperpar
 simulator control steps as Brax's ``EpisodeWrapper`` does (so an InvertedPendulum episode is
 1000 / 4 = 250 agent steps, rewards summed over the repeat, maximum return 1000).
 
-The physics backend of each environment is chosen here, once, and recorded with every run:
-``generalized`` for the two cart-pole systems (cheap, exact joint-space dynamics) and
-``spring`` for the contact-rich locomotion tasks (several-fold faster than ``generalized`` on a CPU,
-and the impulse-based contact model of the original Brax that the paper used).
+The physics backend of each environment is chosen here, once, and recorded with every run. It is
+``generalized`` for all five: it is the only Brax backend whose state is determined by the joint
+coordinates (q, qd), so it is the only one for which the oracle (the simulator restored from stored
+(q, qd)) reproduces the real environment's step. ``spring`` and ``positional`` are several-fold
+faster for the contact tasks on a CPU (Hopper at batch 256: about 3 ms and 11 ms per step against
+26 ms), but they integrate maximal coordinates with soft joints, which drift from any (q, qd):
+restored and stepped, Hopper's next observation differs from the real one by up to 0.37 (spring)
+and 0.67 (positional) after 5 random steps (measured; see tests/test_envs.py for the check that
+``generalized`` passes). A run may still choose another backend with model-free methods.
 """
 
 from __future__ import annotations
@@ -36,9 +41,9 @@ class EnvDefaults:
 ENV_DEFAULTS: dict[str, EnvDefaults] = {
     "inverted_pendulum": EnvDefaults(10_000, 1, 512, 256, 0.95, 4, 1000, 9, "generalized"),
     "cartpole_swingup": EnvDefaults(100_000, 1, 512, 256, 0.99, 2, 1000, 9, "generalized"),
-    "hopper": EnvDefaults(1_000_000, 128, 65_536, 256, 0.99, 2, 1000, 9, "spring"),
-    "walker2d": EnvDefaults(1_000_000, 128, 65_536, 256, 0.99, 2, 1000, 9, "spring"),
-    "halfcheetah": EnvDefaults(1_000_000, 128, 65_536, 512, 0.95, 1, 1000, 9, "spring"),
+    "hopper": EnvDefaults(1_000_000, 128, 65_536, 256, 0.99, 2, 1000, 9, "generalized"),
+    "walker2d": EnvDefaults(1_000_000, 128, 65_536, 256, 0.99, 2, 1000, 9, "generalized"),
+    "halfcheetah": EnvDefaults(1_000_000, 128, 65_536, 512, 0.95, 1, 1000, 9, "generalized"),
     # A cheap 1-D system for unit tests; not part of the study.
     "point_mass": EnvDefaults(2_000, 1, 256, 64, 0.9, 1, 100, 1, "analytic"),
 }
@@ -48,14 +53,25 @@ BACKENDS = ("generalized", "positional", "spring")
 
 
 def _brax_env(name: str, backend: str):
-    """Build the underlying Brax PipelineEnv for ``name`` on ``backend``."""
+    """Build the underlying Brax PipelineEnv for ``name`` on ``backend``.
+
+    On ``generalized`` the mass matrix is inverted exactly at every step. Brax's default refines
+    an approximate inverse carried over from the previous step (10 to 20 iterations), which makes
+    a step depend on the history, not only on (q, qd): Walker2d restored from (q, qd) then
+    departs from the carried state by up to 10 in one step. The exact inverse makes the
+    simulator a function of (q, qd), as the oracle requires.
+    """
     if name == "cartpole_swingup":
         from vebench.envs.cartpole_swingup import CartpoleSwingup
 
-        return CartpoleSwingup(backend=backend)
-    from brax import envs as brax_envs
+        env = CartpoleSwingup(backend=backend)
+    else:
+        from brax import envs as brax_envs
 
-    return brax_envs.get_environment(name, backend=backend)
+        env = brax_envs.get_environment(name, backend=backend)
+    if backend == "generalized":
+        env.sys = env.sys.replace(matrix_inv_iterations=0)
+    return env
 
 
 def make_env(name: str, *, backend: str | None = None, action_repeat: int | None = None,

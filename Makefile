@@ -1,0 +1,40 @@
+# The two set-up commands of the README: `make run` and `make test`. Both build .venv first.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+PEER_VENV := .venv-brax-peer
+
+.PHONY: run test test-fast bench bench-peer clean
+
+$(STAMP): pyproject.toml requirements.lock
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q -r requirements.lock
+	$(BIN)/python -m pip install -q --no-deps -e .
+	touch $(STAMP)
+
+# The embedded default: SAC on InvertedPendulum at the paper's 10,000-step budget, one seed.
+run: $(STAMP)
+	$(BIN)/vebench train --env inverted_pendulum --agent sac --seeds 0 --out results/default
+
+# All tests, the slow learning check included.
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -ra
+
+# Unit tests only (no learning check).
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -ra -m "not slow"
+
+$(PEER_VENV)/.installed: bench/requirements-brax-peer.txt
+	test -x $(PEER_VENV)/bin/python || $(PYTHON) -m venv $(PEER_VENV)
+	$(PEER_VENV)/bin/python -m pip install -q -r bench/requirements-brax-peer.txt
+	touch $@
+
+# Throughput benchmark (prints a table) with brax's own SAC trainer beside it.
+bench: $(STAMP) $(PEER_VENV)/.installed
+	mkdir -p bench/results
+	$(PEER_VENV)/bin/python bench/brax_peer.py --seeds 0,1,2 --steps 10000 --json bench/results/brax_peer.json
+	$(BIN)/python bench/throughput.py --peer bench/results/brax_peer.json
+
+clean:
+	rm -rf $(VENV) $(PEER_VENV) results bench/results

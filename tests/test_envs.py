@@ -1,0 +1,98 @@
+"""Environments: defaults, termination functions, and the oracle restored from (q, qd).
+
+The oracle check: after a few random steps, restoring the physics state (q, qd) and stepping with
+the same action must reproduce the real environment's step (observation, reward, termination and
+next physics state) within TOLERANCE, for every environment of the study.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from vebench.dynamics import OracleDynamics
+from vebench.envs import ENV_DEFAULTS, make_env
+from vebench.envs.core import step_and_reset
+
+STUDY_ENVS = ["inverted_pendulum", "cartpole_swingup", "hopper", "walker2d", "halfcheetah"]
+# Absolute tolerance on observations / next physics state, relative on reward. The restore goes
+# through the backend's forward kinematics from (q, qd), which reproduces the carried maximal
+# coordinates to float32 rounding.
+TOLERANCE = {"atol": 1e-4, "rtol": 1e-4}
+
+
+def _oracle_vs_real(env, key):
+    """Run 5 random agent steps, then step (a) the real state and (b) the restored state."""
+    reset_key, act_key = jax.random.split(key)
+
+    def warmup(state, k):
+        nxt, _, _ = env.step(state, jax.random.uniform(k, (env.action_size,), minval=-1, maxval=1))
+        return nxt, None
+
+    state = jax.lax.scan(warmup, env.reset(reset_key), jax.random.split(act_key, 5))[0]
+    action = jax.random.uniform(jax.random.fold_in(key, 1), (env.action_size,), minval=-1,
+                                maxval=1)
+    real, real_reward, real_term = env.step(state, action)
+    oracle = OracleDynamics(env)
+    q, qd = env.physics(state)
+    carry = oracle.start(None, state.obs[None], q[None], qd[None])
+    nxt, obs, reward, term = oracle.step(None, carry, action[None], key)
+    restored_obs = env.restore(q, qd).obs
+    return dict(state_obs=state.obs, restored_obs=restored_obs, real_obs=real.obs,
+                oracle_obs=obs[0], real_reward=real_reward, oracle_reward=reward[0],
+                real_term=real_term, oracle_term=term[0],
+                real_physics=jnp.concatenate(env.physics(real)),
+                oracle_physics=jnp.concatenate(env.physics(jax.tree.map(lambda x: x[0], nxt))))
+
+
+@pytest.mark.parametrize("name", STUDY_ENVS)
+def test_oracle_restore_matches_real_step(name):
+    env = make_env(name)
+    out = jax.jit(lambda k: _oracle_vs_real(env, k))(jax.random.PRNGKey(3))
+    np.testing.assert_allclose(out["restored_obs"], out["state_obs"], **TOLERANCE)
+    np.testing.assert_allclose(out["oracle_obs"], out["real_obs"], **TOLERANCE)
+    np.testing.assert_allclose(out["oracle_reward"], out["real_reward"], **TOLERANCE)
+    np.testing.assert_allclose(out["oracle_physics"], out["real_physics"], **TOLERANCE)
+    assert bool(out["oracle_term"]) == bool(out["real_term"])
+
+
+@pytest.mark.parametrize("name", STUDY_ENVS)
+def test_defaults_follow_the_paper_table(name):
+    d = ENV_DEFAULTS[name]
+    env = make_env(name)
+    assert env.action_repeat == d.action_repeat
+    assert env.max_episode_steps == d.episode_length // d.action_repeat
+    assert env.backend == d.backend
+
+
+def test_termination_function_agrees_with_environment():
+    env = make_env("inverted_pendulum")
+    q = jnp.array([0.0, 0.3])  # pole beyond 0.2 rad
+    state = env.restore(q, jnp.zeros(2))
+    _, _, term = jax.jit(env.step)(state, jnp.zeros(1))
+    assert bool(term) and bool(env.terminated(state.obs))
+    upright = env.restore(jnp.zeros(2), jnp.zeros(2))
+    assert not bool(env.terminated(upright.obs))
+
+
+def test_hopper_termination_from_observation():
+    env = make_env("hopper")
+    fallen = jnp.zeros(env.obs_size).at[0].set(0.5).at[1].set(0.0)       # torso too low
+    tilted = jnp.zeros(env.obs_size).at[0].set(1.2).at[1].set(0.3)       # too tilted
+    healthy = jnp.zeros(env.obs_size).at[0].set(1.25)
+    assert env.terminated(jnp.stack([fallen, tilted, healthy])).tolist() == [True, True, False]
+
+
+def test_step_and_reset_keeps_true_successor_and_truncates():
+    env = make_env("point_mass", episode_length=3)
+    state = env.reset(jax.random.PRNGKey(0))
+    step = jax.jit(lambda s, k: step_and_reset(env, s, jnp.array([0.1]), k, jnp.zeros(())))
+    flags = []
+    for i in range(3):
+        before = state
+        state, tr = step(state, jax.random.PRNGKey(i + 1))
+        flags.append(bool(tr.truncated))
+        np.testing.assert_allclose(tr.obs, before.obs)
+    assert flags == [False, False, True]
+    assert int(state.t) == 0           # reset after the time limit
+    assert not np.allclose(tr.next_obs, state.obs)  # stored successor is not the reset obs

@@ -1,0 +1,99 @@
+"""The training program: every agent/expansion/model runs, seeds are vmapped, runs are
+repeatable, divergence is caught per seed, and results are recorded. Uses the cheap point mass."""
+
+import dataclasses
+
+import jax
+import numpy as np
+import pandas as pd
+import pytest
+
+from vebench import results
+from vebench.experiment import train_and_record
+from vebench.spec import RunSpec
+from vebench.train import make_train
+
+TINY = dict(env="point_mass", steps=600, min_replay=256, batch_size=32, evals=2, eval_episodes=4,
+            hidden=(32, 32), model_hidden=(32, 32), model_pretrain_steps=20)
+
+
+@pytest.fixture(scope="module")
+def sac_trainer():
+    return make_train(RunSpec(**TINY))
+
+
+def test_metrics_shapes_and_budget(sac_trainer):
+    res = sac_trainer.train([0, 1])
+    for name in ("eval_return", "critic_loss", "actor_loss", "alpha", "entropy",
+                 "critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std",
+                 "model_error", "diverged", "time_train_s", "time_eval_s"):
+        assert res.metrics[name].shape == (2, 2), name
+    steps = res.metrics["env_steps"]
+    assert steps[-1, 0] >= 600 and steps[-1, 0] - 600 < 2   # budget met, overshoot < evals
+    assert np.all(np.isfinite(res.metrics["critic_loss"]))
+    assert not np.allclose(res.metrics["critic_loss"][:, 0], res.metrics["critic_loss"][:, 1])
+    assert res.compile_s > 0 and res.phase_s["train"] > 0
+
+
+def test_same_seed_same_numbers(sac_trainer):
+    a = sac_trainer.train([0, 1])
+    b = sac_trainer.train([0, 1])   # reuses the compiled programs
+    assert b.compile_s == 0.0
+    for k in ("eval_return", "critic_loss", "actor_grad_std"):
+        np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
+
+
+@pytest.mark.parametrize("kw", [
+    dict(expansion="retrace", horizon=3),
+    dict(expansion="critic", model="oracle", horizon=3, particles=2),
+    dict(expansion="critic", model="learned", horizon=2),
+    dict(expansion="actor", model="oracle", horizon=3),
+    dict(expansion="actor", model="learned", horizon=2, particles=2),
+    dict(agent="ddpg", expansion="retrace", horizon=2),
+    dict(agent="ddpg", expansion="actor", model="oracle", horizon=2),
+], ids=lambda kw: "-".join(str(v) for v in kw.values()))
+def test_every_method_trains_finitely(kw):
+    res = make_train(RunSpec(**{**TINY, **kw})).train([0])
+    m = res.metrics
+    assert np.all(np.isfinite(m["critic_loss"])) and np.all(np.isfinite(m["actor_loss"]))
+    assert m["diverged"][-1, 0] == 0
+    assert abs(m["actor_grad_std"][-1, 0]) > 0 and abs(m["critic_grad_std"][-1, 0]) > 0
+    if kw.get("model") == "learned":
+        assert np.isfinite(m["model_error"][-1, 0])
+    if kw.get("agent") == "ddpg":
+        assert m["alpha"][-1, 0] == 0 and m["entropy"][-1, 0] == 0
+
+
+def test_divergence_is_caught_and_recorded(tmp_path):
+    spec = RunSpec(**{**TINY, "critic_lr": 1e12, "actor_lr": 1e12})
+    rows = train_and_record(spec, [0], tmp_path)
+    assert rows[0]["status"] == "diverged"
+    metrics = results.load_metrics(tmp_path)
+    diverged = metrics[metrics.metric == "diverged"].value.to_numpy()
+    assert diverged[-1] == 1.0
+
+
+def test_train_and_record_writes_tidy_tables(tmp_path, sac_trainer):
+    rows = train_and_record(sac_trainer.spec, [0, 1], tmp_path)
+    runs = pd.read_csv(tmp_path / "runs.csv")
+    metrics = pd.read_csv(tmp_path / "metrics.csv")
+    assert sorted(runs.run_id) == sorted(r["run_id"] for r in rows)
+    assert set(runs.status) == {"complete"}
+    for col in ("git_commit", "versions", "device", "compile_s", "train_s", "evaluate_s",
+                "backend", "horizon", "seed"):
+        assert col in runs.columns, col
+    assert list(metrics.columns) == ["run_id", "env_step", "metric", "value"]
+    assert set(metrics.run_id) == set(runs.run_id)
+    assert metrics.groupby("run_id").metric.nunique().min() >= 13
+
+
+def test_a_failing_run_is_recorded_as_failed(tmp_path, monkeypatch):
+    import vebench.experiment as experiment
+
+    def boom(spec):
+        raise RuntimeError("simulated failure")
+
+    monkeypatch.setattr(experiment, "make_train", boom)
+    rows = train_and_record(RunSpec(**TINY), [3], tmp_path)
+    assert rows[0]["status"] == "failed" and "simulated failure" in rows[0]["error"]
+    assert results.load_runs(tmp_path).status.tolist() == ["failed"]

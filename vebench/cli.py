@@ -1,0 +1,88 @@
+"""The `vebench` command line (Typer). Each command parses, validates, then calls a plain function.
+
+Bad input exits with status 2 and one line on stderr naming the bad value and what is allowed,
+before anything is written.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from vebench.spec import RunSpec, SpecError, parse_seeds
+
+app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None,
+                  help="Benchmark suite for value expansion methods in model-based RL.")
+
+DEFAULT_CACHE = Path(os.environ.get("VEBENCH_JAX_CACHE", Path.home() / ".cache" / "vebench" / "jax"))
+
+
+def fail(message: str) -> None:
+    """Print one error line and exit with status 2."""
+    typer.echo(f"vebench: error: {message}", err=True)
+    raise typer.Exit(2)
+
+
+def enable_compilation_cache(cache_dir: Path | None) -> None:
+    """Turn on JAX's persistent compilation cache (compiling a run takes tens of seconds on CPU)."""
+    if cache_dir is None:
+        return
+    import jax
+
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", str(cache_dir))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+@app.callback()
+def main() -> None:
+    """vebench: re-run the study of 'Diminishing Return of Value Expansion Methods in MBRL'."""
+
+
+@app.command("train")
+def train_cli(
+    env: Annotated[str, typer.Option(help="inverted_pendulum, cartpole_swingup, hopper, walker2d, halfcheetah")] = "inverted_pendulum",
+    agent: Annotated[str, typer.Option(help="sac or ddpg")] = "sac",
+    expansion: Annotated[str, typer.Option(help="none, critic (CE), actor (AE) or retrace")] = "none",
+    model: Annotated[str, typer.Option(help="none, oracle or learned (for critic/actor)")] = "none",
+    horizon: Annotated[int, typer.Option(help="rollout horizon H >= 0")] = 0,
+    particles: Annotated[int, typer.Option(help="targets averaged per sample, >= 1")] = 1,
+    seeds: Annotated[str, typer.Option(help="e.g. 0,1,2 or 0-3; run as one vmapped program")] = "0",
+    steps: Annotated[Optional[int], typer.Option(help="real agent steps (default: the env's budget)")] = None,
+    evals: Annotated[int, typer.Option(help="evaluation points over the run")] = 10,
+    backend: Annotated[Optional[str], typer.Option(help="physics backend (default: the env's)")] = None,
+    out: Annotated[Path, typer.Option(help="results directory")] = Path("results"),
+    cache_dir: Annotated[Optional[Path], typer.Option(help="JAX compilation cache")] = DEFAULT_CACHE,
+) -> None:
+    """Train one configuration for the given seeds and record every run in OUT."""
+    try:
+        seed_list = parse_seeds(seeds)
+        spec = RunSpec(env=env, agent=agent, expansion=expansion, model=model, horizon=horizon,
+                       particles=particles, steps=steps, evals=evals, backend=backend).resolve()
+    except SpecError as exc:
+        fail(str(exc))
+    if out.exists() and not out.is_dir():
+        fail(f"--out {str(out)!r} is a file; allowed: a directory (new or existing)")
+    enable_compilation_cache(cache_dir)
+    from vebench.experiment import train_and_record
+
+    def progress(i: int, row: dict) -> None:
+        returns = ", ".join(f"{r:.1f}" for r in row["eval_return"])
+        typer.echo(f"  interval {i + 1}/{spec.evals}: env steps {int(row['env_steps'][0])}, "
+                   f"eval return [{returns}], {row['time_train_s'][0]:.1f}s", err=True)
+
+    typer.echo(f"training {spec.method} H={spec.horizon} P={spec.particles} on {spec.env} "
+               f"({spec.backend}) for {spec.steps} steps, seeds {seed_list}", err=True)
+    rows = train_and_record(spec, seed_list, out, progress)
+    for row in rows:
+        detail = row["error"].splitlines()[0] if row["status"] == "failed" else \
+            f"final return {row['final_return']:.1f}"
+        typer.echo(f"run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
+                   f"wall {row['wall_s']:.0f}s")
+    typer.echo(f"results: {out / 'runs.csv'} and {out / 'metrics.csv'}")
+    if any(r["status"] == "failed" for r in rows):
+        sys.exit(1)

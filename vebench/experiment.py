@@ -1,0 +1,83 @@
+"""Train one seed group and record it: the bridge from `Trainer` to the results store."""
+
+from __future__ import annotations
+
+import time
+import traceback
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from vebench import results
+from vebench.spec import RunSpec, run_id
+from vebench.train import TrainResult, make_train
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+def tidy_metrics(result: TrainResult, ids: list[str]) -> pd.DataFrame:
+    """Long rows (run_id, env_step, metric, value) from a result's [intervals, seeds] arrays."""
+    steps = result.metrics["env_steps"]
+    frames = []
+    for name, values in result.metrics.items():
+        if name == "env_steps":
+            continue
+        for j, rid in enumerate(ids):
+            frames.append(pd.DataFrame({"run_id": rid, "env_step": steps[:, j].astype(np.int64),
+                                        "metric": name, "value": values[:, j].astype(float)}))
+    return pd.concat(frames, ignore_index=True)
+
+
+def run_rows(spec: RunSpec, seeds: list[int], result: TrainResult | None, *, started: str,
+             wall_s: float, error: str | None = None) -> list[dict]:
+    """One runs-table row per seed: spec, seed, status, provenance and wall times."""
+    prov = results.provenance()
+    rows = []
+    for j, seed in enumerate(seeds):
+        row = {"run_id": run_id(spec, seed), "seed": seed, "method": spec.method, **spec.to_dict(),
+               **prov, "started_at": started, "finished_at": _now(), "wall_s": wall_s,
+               "seeds_in_program": len(seeds)}
+        row["hidden"] = str(spec.hidden)
+        row["model_hidden"] = str(spec.model_hidden)
+        if result is None:
+            row.update(status="failed", error=error, final_return=float("nan"))
+        else:
+            diverged = bool(result.metrics["diverged"][-1, j])
+            row.update(status="diverged" if diverged else "complete", error="",
+                       final_return=float(result.metrics["eval_return"][-1, j]),
+                       env_steps=int(result.metrics["env_steps"][-1, j]),
+                       compile_s=result.compile_s,
+                       **{f"{phase}_s": t for phase, t in result.phase_s.items()})
+        rows.append(row)
+    return rows
+
+
+def train_and_record(spec: RunSpec, seeds: list[int], out: Path,
+                     on_interval: Callable[[int, dict], None] | None = None) -> list[dict]:
+    """Train `seeds` of `spec` as one program and write every run to `out`.
+
+    A run that raises is recorded with status 'failed' and its error; nothing is re-raised
+    except KeyboardInterrupt. Returns the rows written.
+    """
+    spec = spec.resolve()
+    started, t0 = _now(), time.perf_counter()
+    try:
+        result = make_train(spec).train(seeds, on_interval)
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:  # a failed run is a result, recorded with its error
+        rows = run_rows(spec, seeds, None, started=started, wall_s=time.perf_counter() - t0,
+                        error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}")
+        for row in rows:
+            results.write_run(out, row, pd.DataFrame(columns=list(results.METRIC_COLUMNS)))
+        return rows
+    rows = run_rows(spec, seeds, result, started=started, wall_s=time.perf_counter() - t0)
+    metrics = tidy_metrics(result, [r["run_id"] for r in rows])
+    for row in rows:
+        results.write_run(out, row, metrics[metrics.run_id == row["run_id"]])
+    return rows
