@@ -1,0 +1,156 @@
+"""Throughput benchmark: gradient updates per second, seed scaling, and FLOP/s utilisation.
+
+Prints a table and writes bench/results/throughput.json. Every figure is measured here, on the
+machine it runs on, after compilation and one warm-up call (compile time is reported apart):
+
+- updates/s of the jitted agent update alone (a `lax.scan` of N updates on a prefilled replay) at
+  the paper's batch sizes, for SAC H=0, Retrace H=5, CE H=5 (oracle, learned) and AE H=5 oracle,
+  on InvertedPendulum and Hopper;
+- updates/s of a whole training interval (collection + updates + model fitting), the figure
+  comparable to brax's trainer;
+- the cost of 8 vmapped seeds against 1 (SAC H=0, InvertedPendulum);
+- the H=0 update's FLOP/s (XLA's cost analysis of the compiled update times the measured rate)
+  against a 4096x4096 float32 matrix product's FLOP/s;
+- with --peer, brax's own SAC trainer's figures from bench/brax_peer.py, side by side.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+
+from vebench.spec import RunSpec
+from vebench.train import make_train
+
+CONFIGS = [
+    ("SAC H=0", dict()),
+    ("Retrace H=5", dict(expansion="retrace", horizon=5)),
+    ("CE H=5 oracle", dict(expansion="critic", model="oracle", horizon=5)),
+    ("CE H=5 learned", dict(expansion="critic", model="learned", horizon=5)),
+    ("AE H=5 oracle", dict(expansion="actor", model="oracle", horizon=5)),
+]
+# Updates per timed call, per env: enough for ~2-10 s per call on a 2-core CPU.
+UPDATES = {"inverted_pendulum": {"SAC H=0": 400, "Retrace H=5": 200, "CE H=5 oracle": 100,
+                                 "CE H=5 learned": 100, "AE H=5 oracle": 40},
+           "hopper": {"SAC H=0": 200, "Retrace H=5": 100, "CE H=5 oracle": 4,
+                      "CE H=5 learned": 50, "AE H=5 oracle": 2}}
+
+
+def _timed(fn, *args, repeats=2):
+    """Best wall time of `repeats` calls after one warm-up call."""
+    jax.block_until_ready(fn(*args))
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def prefilled(trainer, seeds: int):
+    keys = jax.vmap(jax.random.PRNGKey)(jnp.arange(seeds, dtype=jnp.uint32))
+    state = jax.jit(jax.vmap(trainer._init))(keys)
+    return jax.block_until_ready(jax.jit(jax.vmap(trainer._prefill))(state))
+
+
+def update_rate(env: str, label: str, kw: dict, seeds: int = 1) -> dict:
+    """Updates/s of the update program alone, plus its compile time and FLOPs per update."""
+    n = UPDATES[env][label]
+    spec = RunSpec(env=env, evals=1, model_pretrain_steps=10, **kw)
+    trainer = make_train(spec)
+    state = prefilled(trainer, seeds)
+
+    def many(s):
+        return jax.lax.scan(lambda s, _: trainer._update(s), s, None, length=n)[0]
+
+    program = jax.jit(jax.vmap(many))
+    t0 = time.perf_counter()
+    compiled = program.lower(state).compile()
+    compile_s = time.perf_counter() - t0
+    seconds = _timed(compiled, state)
+    single = jax.jit(jax.vmap(lambda s: trainer._update(s)[0])).lower(state).compile()
+    cost = single.cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    flops = float(cost.get("flops", float("nan"))) / seeds
+    return {"env": env, "config": label, "seeds": seeds, "batch_size": spec.resolve().batch_size,
+            "updates_per_s": n * seeds / seconds, "program_s": seconds, "compile_s": compile_s,
+            "flops_per_update": flops}
+
+
+def interval_rate(env: str, seeds: int = 1) -> dict:
+    """Updates/s of whole training intervals (collect + update), SAC H=0, as brax measures."""
+    spec = RunSpec(env=env, evals=10)
+    trainer = make_train(spec)
+    state = prefilled(trainer, seeds)
+    program = jax.jit(jax.vmap(trainer._interval)).lower(state).compile()
+    seconds = _timed(lambda s: program(s)[0], state)
+    updates = trainer.iters_per_interval * spec.resolve().num_envs
+    return {"env": env, "config": "SAC H=0 training interval", "seeds": seeds,
+            "updates_per_s": updates * seeds / seconds, "program_s": seconds}
+
+
+def matmul_flops(n: int = 4096) -> float:
+    a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
+    f = jax.jit(lambda a: a @ a)
+    return 2 * n ** 3 / _timed(f, a, repeats=3)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", default="inverted_pendulum,hopper")
+    parser.add_argument("--peer", type=Path, help="JSON written by bench/brax_peer.py")
+    parser.add_argument("--out", type=Path, default=Path("bench/results/throughput.json"))
+    args = parser.parse_args()
+    device = jax.devices()[0]
+    print(f"device: {device.platform} {getattr(device, 'device_kind', '')}, jax {jax.__version__}")
+    rows = []
+    for env in args.envs.split(","):
+        for label, kw in CONFIGS:
+            rows.append(update_rate(env, label, kw))
+            r = rows[-1]
+            print(f"  {env:18s} {label:16s} {r['updates_per_s']:9.1f} updates/s "
+                  f"(compile {r['compile_s']:.0f}s)", flush=True)
+    eight = update_rate("inverted_pendulum", "SAC H=0", {}, seeds=8)
+    one = next(r for r in rows if r["env"] == "inverted_pendulum" and r["config"] == "SAC H=0")
+    interval = interval_rate("inverted_pendulum")
+    peak = matmul_flops()
+    h0_flops = one["flops_per_update"] * one["updates_per_s"]
+
+    print("\n| env | config | batch | updates/s | GFLOP/update |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['env']} | {r['config']} | {r['batch_size']} | {r['updates_per_s']:.1f} | "
+              f"{r['flops_per_update'] / 1e9:.3f} |")
+    print(f"\nSAC H=0 training interval (collect + update), inverted_pendulum: "
+          f"{interval['updates_per_s']:.1f} updates/s")
+    ratio = (8 / eight["updates_per_s"]) / (1 / one["updates_per_s"])
+    print(f"8 vmapped seeds: {eight['updates_per_s']:.1f} seed-updates/s; time of 8 seeds = "
+          f"{ratio:.2f}x the time of 1 (target <= 4x)")
+    print(f"H=0 update: {h0_flops / 1e9:.1f} GFLOP/s; 4096^2 matmul: {peak / 1e9:.1f} GFLOP/s; "
+          f"utilisation {h0_flops / peak:.0%} (target >= 50%)")
+    summary = {"device": str(device), "rows": rows, "eight_seeds": eight, "interval": interval,
+               "matmul_flops": peak, "h0_flops": h0_flops, "eight_vs_one_time_ratio": ratio}
+    if args.peer and args.peer.exists():
+        peer = json.loads(args.peer.read_text())
+        print("\nbrax 0.14 SAC trainer (separate venv, same settings), inverted_pendulum:")
+        for p in peer:
+            print(f"  seed {p['seed']}: {p.get('train_only_updates_per_s', p['updates_per_s']):.1f}"
+                  f" updates/s (training only), final return {p['final_return']:.1f}, "
+                  f"compile {p['compile_s']:.0f}s")
+        brax_rate = sorted(p.get("train_only_updates_per_s", p["updates_per_s"]) for p in peer)
+        brax_median = brax_rate[len(brax_rate) // 2]
+        print(f"vebench SAC H=0 / brax: update {one['updates_per_s'] / brax_median:.2f}x, "
+              f"training interval {interval['updates_per_s'] / brax_median:.2f}x (target >= 2x)")
+        summary["peer"] = peer
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(summary, indent=2, default=str))
+    print(f"\nwritten: {args.out}")
+
+
+if __name__ == "__main__":
+    main()
