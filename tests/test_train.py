@@ -14,7 +14,7 @@ from vebench.spec import RunSpec
 from vebench.train import make_train
 
 TINY = dict(env="point_mass", steps=600, min_replay=256, batch_size=32, evals=2, eval_episodes=4,
-            hidden=(32, 32), model_hidden=(32, 32), model_pretrain_steps=20)
+            hidden=(32, 32), model_hidden=(32, 32), model_pretrain_steps=20, profile_phases=False)
 
 
 @pytest.fixture(scope="module")
@@ -33,6 +33,16 @@ def test_metrics_shapes_and_budget(sac_trainer):
     assert np.all(np.isfinite(res.metrics["critic_loss"]))
     assert not np.allclose(res.metrics["critic_loss"][:, 0], res.metrics["critic_loss"][:, 1])
     assert res.compile_s > 0 and res.phase_s["train"] > 0
+
+
+def test_phase_split_sums_to_interval_time():
+    res = make_train(RunSpec(**{**TINY, "profile_phases": True, "expansion": "critic",
+                                "model": "learned", "horizon": 1})).train([0])
+    m = res.metrics
+    total = m["time_collect_s"] + m["time_model_s"] + m["time_update_s"]
+    np.testing.assert_allclose(total, m["time_train_s"], rtol=1e-6)
+    assert np.all(m["time_update_s"] > m["time_collect_s"])  # 1 update per step costs more
+    assert set(res.phase_s) >= {"prefill", "train", "evaluate", "collect", "model_fit", "update"}
 
 
 def test_same_seed_same_numbers(sac_trainer):

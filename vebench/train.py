@@ -34,8 +34,8 @@ from vebench.envs import EnvState, make_env, Transition
 from vebench.envs.core import step_and_reset
 from vebench.spec import RunSpec
 
-INTERVAL_METRICS = ("critic_loss", "actor_loss", "alpha", "entropy", "critic_grad_mean",
-                    "critic_grad_std", "actor_grad_mean", "actor_grad_std")
+PHASES = ("collect", "model_fit", "update")
+PHASE_METRIC = {"collect": "collect", "model_fit": "model", "update": "update"}
 
 
 @struct.dataclass
@@ -58,14 +58,7 @@ class TrainResult:
     metrics: dict[str, np.ndarray]
     compile_s: float
     phase_s: dict[str, float]
-
-
-def _all_finite(tree) -> jax.Array:
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
-
-
-def _tree_where(cond, new, old):
-    return jax.tree.map(lambda n, o: jnp.where(cond, n, o), new, old)
+    final_state: Any = None   # the TrainState after the last interval (leading seed axis)
 
 
 class Trainer:
@@ -156,10 +149,9 @@ class Trainer:
         else:
             batch = rb.sample(state.replay, sample_key, spec.batch_size)
         agent, metrics = self.agent.update(state.agent, state.obs_norm, batch, state.model,
-                                           update_key)
-        ok = _all_finite((metrics, agent.policy, agent.critic)) & ~state.diverged
-        agent = _tree_where(ok, agent, state.agent)
-        return state.replace(agent=agent, key=key, diverged=~ok), metrics
+                                           update_key, frozen=state.diverged)
+        applied = metrics.pop("applied")
+        return state.replace(agent=agent, key=key, diverged=~applied), metrics
 
     def _prefill(self, state: TrainState) -> TrainState:
         state = jax.lax.scan(lambda s, _: (self._collect(s, True), None), state, None,
@@ -209,8 +201,14 @@ class Trainer:
     # ----- compiled programs ------------------------------------------------------------------
     def _program(self, name: str) -> Callable:
         if name not in self._programs:
+            E = self.spec.num_envs
             fn = {"init": self._init, "prefill": self._prefill, "interval": self._interval,
-                  "evaluate": self._evaluate}[name]
+                  "evaluate": self._evaluate,
+                  # One collection iteration's phases on their own, for the phase split.
+                  "collect": lambda s: self._collect(s, False),
+                  "model_fit": lambda s: self._fit_model(s, self.spec.model_updates_per_step),
+                  "update": lambda s: jax.lax.scan(lambda s, _: self._update(s), s, None,
+                                                   length=E)[0]}[name]
             self._programs[name] = jax.jit(jax.vmap(fn))
         return self._programs[name]
 
@@ -219,8 +217,11 @@ class Trainer:
         """Run every seed of `seeds` as one vmapped program; returns per-interval metrics.
 
         Compile time is measured apart (ahead-of-time lowering and compiling of each program);
-        `phase_s` holds the wall time spent running prefill, the training intervals and the
-        evaluations.
+        `phase_s` holds the wall time spent in prefill, training intervals and evaluation.
+        Collection, model fitting and updates interleave inside one interval program, so their
+        split (`time_collect_s`, `time_model_s`, `time_update_s` per interval) is estimated: each
+        phase's program is timed on its own once (with `spec.profile_phases`), and the measured
+        interval time is divided in those proportions.
         """
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds, jnp.uint32))
         compile_s = 0.0
@@ -244,6 +245,16 @@ class Trainer:
         phase_s["prefill"] += time.perf_counter() - t0
         interval = compiled("interval", state)
         evaluate = compiled("evaluate", state)
+        shares = None
+        if self.spec.profile_phases:
+            costs = {}
+            for phase in PHASES:
+                exe = compiled(phase, state)
+                jax.block_until_ready(exe(state))
+                t0 = time.perf_counter()
+                jax.block_until_ready(exe(state))
+                costs[phase] = time.perf_counter() - t0
+            shares = {p: c / sum(costs.values()) for p, c in costs.items()}
         rows: list[dict[str, np.ndarray]] = []
         for i in range(self.spec.evals):
             t0 = time.perf_counter()
@@ -257,11 +268,14 @@ class Trainer:
             row["eval_return"] = np.asarray(eval_return)
             row["time_train_s"] = np.full(len(seeds), t1 - t0)
             row["time_eval_s"] = np.full(len(seeds), t2 - t1)
+            for phase, share in (shares or {}).items():
+                row[f"time_{PHASE_METRIC[phase]}_s"] = np.full(len(seeds), share * (t1 - t0))
+                phase_s[phase] = phase_s.get(phase, 0.0) + share * (t1 - t0)
             rows.append(row)
             if on_interval is not None:
                 on_interval(i, row)
         stacked = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
-        return TrainResult(list(seeds), stacked, compile_s, phase_s)
+        return TrainResult(list(seeds), stacked, compile_s, phase_s, state)
 
 
 def make_train(spec: RunSpec) -> Trainer:

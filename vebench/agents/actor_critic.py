@@ -52,8 +52,17 @@ class AgentConfig:
 
 
 def _grad_stats(grads) -> tuple[jax.Array, jax.Array]:
-    flat = jnp.concatenate([g.ravel() for g in jax.tree.leaves(grads)])
-    return flat.mean(), flat.std()
+    """Mean and standard deviation over all entries of a gradient tree (no concatenated copy)."""
+    leaves = jax.tree.leaves(grads)
+    n = sum(g.size for g in leaves)
+    mean = sum(g.sum() for g in leaves) / n
+    var = sum(((g - mean) ** 2).sum() for g in leaves) / n
+    return mean, jnp.sqrt(var)
+
+
+def _gate(ok, new, old):
+    """`new` where `ok`, else `old` (a tree select that XLA fuses into the optimiser's loops)."""
+    return jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, old)
 
 
 class ActorCritic:
@@ -161,8 +170,15 @@ class ActorCritic:
         return jax.vmap(one)(jax.random.split(key, cfg.particles)).mean(0)
 
     # ----- update ---------------------------------------------------------------------------
-    def update(self, state: AgentState, norm: Normalizer, batch, model_params, key):
-        """One gradient step on a minibatch. Returns (new state, metrics dict of scalars)."""
+    def update(self, state: AgentState, norm: Normalizer, batch, model_params, key,
+               frozen=False):
+        """One gradient step on a minibatch. Returns (new state, metrics dict of scalars).
+
+        The step is applied only if every loss and gradient statistic is finite and `frozen`
+        (a bool scalar, e.g. "already diverged") is False; `metrics["applied"]` says whether it
+        was. Finite gradients give finite Adam updates, so this keeps the parameters finite
+        without a pass over them.
+        """
         cfg = self.cfg
         target_key, actor_key = jax.random.split(key)
         alpha = jnp.exp(state.log_alpha) if self.is_sac else jnp.zeros(())
@@ -189,6 +205,11 @@ class ActorCritic:
 
         c_loss, c_grads = jax.value_and_grad(critic_loss)(state.critic)
         (a_loss, logp), a_grads = jax.value_and_grad(actor_loss, has_aux=True)(state.policy)
+        c_mean, c_std = _grad_stats(c_grads)
+        a_mean, a_std = _grad_stats(a_grads)
+        entropy = -jax.lax.stop_gradient(logp).mean()
+        checks = jnp.stack([c_loss, a_loss, c_mean, c_std, a_mean, a_std, entropy])
+        ok = jnp.all(jnp.isfinite(checks)) & ~jnp.asarray(frozen)
         c_updates, critic_opt = self.critic_optim.update(c_grads, state.critic_opt, state.critic)
         a_updates, policy_opt = self.policy_optim.update(a_grads, state.policy_opt, state.policy)
         critic = optax.apply_updates(state.critic, c_updates)
@@ -198,17 +219,14 @@ class ActorCritic:
         target_policy = jax.tree.map(polyak, state.target_policy, policy) if not self.is_sac \
             else state.target_policy
         log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
-        entropy = -jax.lax.stop_gradient(logp).mean()
         if self.is_sac:
             alpha_grad = jax.grad(
                 lambda la: -la * (cfg.target_entropy - entropy))(state.log_alpha)
             alpha_update, alpha_opt = self.alpha_optim.update(alpha_grad, state.alpha_opt)
             log_alpha = optax.apply_updates(state.log_alpha, alpha_update)
-        new = AgentState(policy, critic, target_policy, target_critic, policy_opt, critic_opt,
-                         log_alpha, alpha_opt)
-        c_mean, c_std = _grad_stats(c_grads)
-        a_mean, a_std = _grad_stats(a_grads)
-        metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "alpha": alpha,
+        new = _gate(ok, AgentState(policy, critic, target_policy, target_critic, policy_opt,
+                                   critic_opt, log_alpha, alpha_opt), state)
+        metrics = {"applied": ok, "critic_loss": c_loss, "actor_loss": a_loss, "alpha": alpha,
                    "entropy": entropy if self.is_sac else jnp.zeros(()),
                    "critic_grad_mean": c_mean, "critic_grad_std": c_std,
                    "actor_grad_mean": a_mean, "actor_grad_std": a_std}
