@@ -51,7 +51,10 @@ def rollout(model, model_params, act: ActFn, obs: jax.Array, q: jax.Array, qd: j
     key, act_key = jax.random.split(key)
     action, logp = act(obs, act_key)
     logp = jnp.where(alive, logp, 0.0)
-    carry = model.start(model_params, obs, q, qd) if horizon > 0 else None
+    if horizon == 0:
+        empty = jnp.zeros((batch, 0))
+        return Rollout(action, logp[:, None], empty, empty, obs, action, alive)
+    carry = model.start(model_params, obs, q, qd)
 
     def step(state, key):
         carry, obs, action, alive = state

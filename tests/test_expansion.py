@@ -1,0 +1,125 @@
+"""Critic and actor expansion end to end: hand-rolled rollouts, the H = 0 reductions, gradients."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from vebench import expansion as ve
+from vebench.agents.actor_critic import ActorCritic, AgentConfig
+from vebench.agents.networks import Normalizer
+from vebench.dynamics import LearnedDynamics, OracleDynamics
+from vebench.ensemble import Ensemble
+from vebench.envs import Transition, make_env
+from vebench.envs.point_mass import DT
+
+ALPHA, GAMMA, LOGP = 0.3, 0.9, 0.25
+
+
+def act(obs, key):
+    """A deterministic test policy a = tanh(x - v) with a fixed log-density."""
+    return jnp.tanh(obs[:, :1] - obs[:, 1:]), jnp.full(obs.shape[0], LOGP)
+
+
+def q_value(obs, action):
+    return obs[:, 0] + 2.0 * obs[:, 1] - action[:, 0]
+
+
+def _point_mass_step(x, v, u):
+    v = v + DT * u
+    x = x + DT * v
+    return x, v, -(x ** 2) - 0.01 * u ** 2
+
+
+def _batch(obs, next_obs, reward, terminated):
+    b = obs.shape[0]
+    return Transition(obs=obs, action=jnp.zeros((b, 1)), reward=reward, next_obs=next_obs,
+                      terminated=terminated, truncated=jnp.zeros(b, bool), q=obs[:, :1],
+                      qd=obs[:, 1:], next_q=next_obs[:, :1], next_qd=next_obs[:, 1:],
+                      behaviour_logp=jnp.zeros(b))
+
+
+def test_critic_expansion_matches_a_hand_rolled_target():
+    env = make_env("point_mass")
+    next_obs = jnp.array([[0.3, -0.2], [1.99, 1.0]])  # the second terminates in the model
+    batch = _batch(jnp.zeros((2, 2)), next_obs, jnp.array([0.5, 0.5]), jnp.zeros(2, bool))
+    got = ve.critic_expansion_target(OracleDynamics(env), None, act, q_value, batch, ALPHA,
+                                     GAMMA, 2, 1, jax.random.PRNGKey(0))
+    want = []
+    for x, v in np.asarray(next_obs, np.float64):
+        target, discount, alive = 0.5, GAMMA, True
+        for _ in range(2):                      # two model steps from s'
+            u = np.tanh(x - v)
+            x, v, r = _point_mass_step(x, v, u)
+            target += discount * (-ALPHA * LOGP + r)
+            if abs(x) > 2.0:
+                alive = False
+                break
+            discount *= GAMMA
+        if alive:
+            u = np.tanh(x - v)
+            target += discount * (x + 2 * v - u - ALPHA * LOGP)
+        want.append(target)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+
+
+def test_h0_critic_expansion_is_the_sac_target():
+    env = make_env("point_mass")
+    next_obs = jnp.array([[0.3, -0.2], [0.1, 0.4]])
+    batch = _batch(jnp.zeros((2, 2)), next_obs, jnp.array([0.5, 1.0]), jnp.array([False, True]))
+    got = ve.critic_expansion_target(OracleDynamics(env), None, act, q_value, batch, ALPHA,
+                                     GAMMA, 0, 1, jax.random.PRNGKey(0))
+    a, logp = act(next_obs, None)
+    sac = batch.reward + GAMMA * (1 - batch.terminated) * (q_value(next_obs, a) - ALPHA * logp)
+    np.testing.assert_allclose(got, sac, rtol=1e-6)
+
+
+def test_h0_actor_expansion_is_the_sac_actor_loss():
+    obs = jnp.array([[0.3, -0.2], [0.1, 0.4]])
+    batch = _batch(obs, obs, jnp.zeros(2), jnp.zeros(2, bool))
+    loss, _ = ve.actor_expansion_objective(None, None, act, q_value, batch, ALPHA, GAMMA, 0, 1,
+                                           jax.random.PRNGKey(0))
+    a, logp = act(obs, None)
+    np.testing.assert_allclose(loss, (ALPHA * logp - q_value(obs, a)).mean(), rtol=1e-6)
+
+
+def _agent(env, model, horizon=3):
+    cfg = AgentConfig(agent="sac", expansion="actor", horizon=horizon, particles=2,
+                      discount=0.95, tau=0.005, actor_lr=3e-4, critic_lr=3e-4, alpha_lr=5e-5,
+                      init_alpha=1.0, target_entropy=-0.5, ddpg_noise=0.1, retrace_lambda=1.0,
+                      hidden=(32, 32))
+    return ActorCritic(cfg, env.obs_size, env.action_size, model)
+
+
+def _actor_expansion_grad(env, model, model_params):
+    agent = _agent(env, model)
+    state = agent.init(jax.random.PRNGKey(0))
+    resets = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(1), 16))
+    q, qd = jax.vmap(env.physics)(resets)
+    batch = Transition(obs=resets.obs, action=jnp.zeros((16, env.action_size)),
+                       reward=jnp.zeros(16), next_obs=resets.obs, terminated=jnp.zeros(16, bool),
+                       truncated=jnp.zeros(16, bool), q=q, qd=qd, next_q=q, next_qd=qd,
+                       behaviour_logp=jnp.zeros(16))
+    norm = Normalizer.create(env.obs_size).update(resets.obs)
+
+    def loss(policy):
+        return ve.actor_expansion_objective(
+            model, model_params, agent.act_fn(policy, norm), agent.q_fn(state.critic, norm),
+            batch, 1.0, 0.95, 3, 2, jax.random.PRNGKey(2))[0]
+
+    grads = jax.jit(jax.grad(loss))(state.policy)
+    flat = np.concatenate([np.ravel(g) for g in jax.tree.leaves(grads)])
+    return flat
+
+
+def test_actor_expansion_gradient_through_the_oracle_is_finite_and_nonzero():
+    env = make_env("inverted_pendulum")
+    flat = _actor_expansion_grad(env, OracleDynamics(env), None)
+    assert np.all(np.isfinite(flat)) and np.abs(flat).max() > 0
+
+
+def test_actor_expansion_gradient_through_the_learned_model_is_finite_and_nonzero():
+    env = make_env("point_mass")
+    ensemble = Ensemble(env.obs_size, env.action_size, hidden=(32, 32))
+    flat = _actor_expansion_grad(env, LearnedDynamics(env, ensemble),
+                                 ensemble.init(jax.random.PRNGKey(5)))
+    assert np.all(np.isfinite(flat)) and np.abs(flat).max() > 0
