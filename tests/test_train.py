@@ -26,7 +26,7 @@ def test_metrics_shapes_and_budget(sac_trainer):
     res = sac_trainer.train([0, 1])
     for name in ("eval_return", "critic_loss", "actor_loss", "alpha", "entropy",
                  "critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std",
-                 "model_error", "diverged", "time_train_s", "time_eval_s"):
+                 "model_error", "model_error_h", "diverged", "time_train_s", "time_eval_s"):
         assert res.metrics[name].shape == (2, 2), name
     steps = res.metrics["env_steps"]
     assert steps[-1, 0] >= 600 and steps[-1, 0] - 600 < 2   # budget met, overshoot < evals
@@ -69,7 +69,8 @@ def test_every_method_trains_finitely(kw):
     assert m["diverged"][-1, 0] == 0
     assert abs(m["actor_grad_std"][-1, 0]) > 0 and abs(m["critic_grad_std"][-1, 0]) > 0
     if kw.get("model") == "learned":
-        assert np.isfinite(m["model_error"][-1, 0])
+        assert np.isfinite(m["model_error"][-1, 0]) and np.isfinite(m["model_error_h"][-1, 0])
+        assert m["model_error_h"][-1, 0] >= 0
     if kw.get("agent") == "ddpg":
         assert m["alpha"][-1, 0] == 0 and m["entropy"][-1, 0] == 0
 

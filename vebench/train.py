@@ -170,6 +170,7 @@ class Trainer:
         state, metrics = jax.lax.scan(iteration, state, None, length=self.iters_per_interval)
         metrics = {k: v.mean() for k, v in metrics.items()}
         metrics["model_error"] = self._model_error(state)
+        metrics["model_error_h"] = self._model_rollout_error(state)
         metrics["diverged"] = state.diverged.astype(jnp.float32)
         metrics["env_steps"] = state.env_steps.astype(jnp.float32)
         return state, metrics
@@ -180,6 +181,35 @@ class Trainer:
             return jnp.full((), jnp.nan)
         b = rb.sample_split(state.replay, jax.random.fold_in(state.key, 7), (1024,), holdout=True)
         return self.ensemble.one_step_error(state.model, b.obs, b.action, b.next_obs)
+
+    def _model_rollout_error(self, state: TrainState, samples: int = 256) -> jax.Array:
+        """H-step open-loop error of the learned model against the oracle (NaN without one).
+
+        From held-out replay states, the oracle and the learned model are rolled H steps with the
+        same actions (the current policy's, sampled along the oracle's trajectory); the result is
+        the mean squared difference of the observations after H steps, over states whose oracle
+        rollout did not terminate. H is the run's horizon.
+        """
+        H = self.spec.horizon
+        if self.ensemble is None or H == 0 or self.env.backend not in ("generalized", "analytic"):
+            return jnp.full((), jnp.nan)
+        key = jax.random.fold_in(state.key, 13)
+        b = rb.sample_split(state.replay, key, (samples,), holdout=True)
+        oracle, learned = OracleDynamics(self.env), self.agent.model
+        act = self.agent.act_fn(state.agent.policy, state.obs_norm)
+
+        def step(carry, key):
+            o_carry, o_obs, l_obs, alive = carry
+            act_key, model_key = jax.random.split(key)
+            action, _ = act(o_obs, act_key)
+            o_carry, o_obs, _, terminated = oracle.step(None, o_carry, action, model_key)
+            _, l_obs, _, _ = learned.step(state.model, l_obs, action, model_key)
+            return (o_carry, o_obs, l_obs, alive & ~terminated), None
+
+        start = (oracle.start(None, b.obs, b.q, b.qd), b.obs, b.obs, jnp.ones(samples, bool))
+        (_, o_obs, l_obs, alive), _ = jax.lax.scan(step, start, jax.random.split(key, H))
+        sq = jnp.mean((o_obs - l_obs) ** 2, axis=-1)
+        return jnp.sum(jnp.where(alive, sq, 0.0)) / jnp.maximum(alive.sum(), 1)
 
     def _evaluate(self, state: TrainState) -> jax.Array:
         """Mean undiscounted return of `eval_episodes` parallel episodes of the current policy."""
