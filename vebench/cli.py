@@ -86,3 +86,61 @@ def train_cli(
     typer.echo(f"results: {out / 'runs.csv'} and {out / 'metrics.csv'}")
     if any(r["status"] == "failed" for r in rows):
         sys.exit(1)
+
+
+@app.command("list")
+def list_cli(
+    suite: Annotated[Optional[str], typer.Argument(help="one suite (default: all in suites/)")] = None,
+) -> None:
+    """Show the suites, their scales, seed groups, runs and a cost estimate."""
+    from vebench import suite as suites
+
+    try:
+        loaded = [suites.load(suite)] if suite else suites.load_all()
+    except suites.SuiteError as exc:
+        fail(str(exc))
+    typer.echo("cost: sample-steps the updates evaluate, sum over runs of "
+               "updates x batch x (1 + H x P), in units of 1e9 (a relative measure)")
+    typer.echo(f"{'suite':<22}{'scale':<7}{'groups':>7}{'runs':>7}{'env steps':>12}{'cost':>10}")
+    for s in loaded:
+        for name, scale in s.scales.items():
+            typer.echo(f"{s.name:<22}{name:<7}{len(scale.groups):>7}{scale.runs:>7}"
+                       f"{scale.env_steps:>12,}{scale.cost / 1e9:>10.3g}")
+
+
+@app.command("run")
+def run_cli(
+    suite: Annotated[str, typer.Argument(help="a suite name (see `vebench list`) or a .toml path")],
+    scale: Annotated[str, typer.Option(help="smoke, cpu or paper")],
+    out: Annotated[Optional[Path], typer.Option(help="results directory (default results/SUITE/SCALE)")] = None,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="print the plan, write nothing")] = False,
+    cache_dir: Annotated[Optional[Path], typer.Option(help="JAX compilation cache")] = DEFAULT_CACHE,
+) -> None:
+    """Run every run of SUITE at SCALE not yet done in OUT (run again to resume).
+
+    Exit status: 0 if no run failed, 1 if any failed, 2 for bad input (nothing written).
+    """
+    from vebench import runner, suite as suites
+
+    try:
+        loaded = suites.load(suite)
+        chosen = loaded.scale(scale)
+    except suites.SuiteError as exc:
+        fail(str(exc))
+    out = out if out is not None else Path("results") / loaded.name / scale
+    if out.exists() and not out.is_dir():
+        fail(f"--out {str(out)!r} is a file; allowed: a directory (new or existing)")
+    if dry_run:
+        typer.echo(runner.format_plan(chosen, runner.plan(chosen, out), out))
+        return
+    enable_compilation_cache(cache_dir)
+    echo = lambda line: typer.echo(line, err=True)  # noqa: E731
+    try:
+        summary = runner.run_scale(chosen, out, echo)
+    except KeyboardInterrupt:
+        typer.echo("interrupted: the runs written so far are kept; run the same command again "
+                   "to resume", err=True)
+        raise typer.Exit(130)
+    typer.echo(f"summary: {summary.line()}; results: {out / 'runs.csv'} and "
+               f"{out / 'metrics.csv'}")
+    raise typer.Exit(summary.exit_code)

@@ -1,0 +1,175 @@
+"""The suite runner: plan a scale against a results directory, train what is missing, report.
+
+A run counts as done when its row is in DIR with status 'complete' or 'diverged' (a diverged run
+is a result); a 'failed' run is trained again. Resume is running the same command again.
+
+A seed's numbers depend on the seeds vmapped beside it (XLA CPU compiles a different program
+for a different number of seeds; measured: seed 1 alone and seed 1 of [0, 1, 2] differ in the
+low digits of every loss). So a group is always trained with all its seeds: a partially done
+group (a kill between the writes of its runs, or a suite whose seed list grew) is trained in
+full into DIR/.staging/, and only its missing runs are copied into DIR, byte for byte. Its done
+runs are never rewritten. The numbers of every run then equal those of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+from vebench import results
+from vebench.suite import Scale, SeedGroup
+
+DONE = ("complete", "diverged")
+
+
+@dataclasses.dataclass(frozen=True)
+class GroupPlan:
+    """A seed group and, for DIR, which of its seeds are done and which are to train."""
+
+    group: SeedGroup
+    done: tuple[int, ...]
+    todo: tuple[int, ...]
+    failed_before: tuple[int, ...]   # in `todo`: recorded as failed, trained again
+
+
+@dataclasses.dataclass
+class Summary:
+    complete: int = 0
+    diverged: int = 0
+    failed: int = 0
+    skipped: int = 0     # already done in DIR
+
+    @property
+    def exit_code(self) -> int:
+        return 1 if self.failed else 0
+
+    def line(self) -> str:
+        return (f"{self.complete} complete, {self.diverged} diverged, {self.failed} failed, "
+                f"{self.skipped} skipped (already in DIR)")
+
+
+def _status(out: Path, rid: str) -> str | None:
+    path = out / "runs" / f"{rid}.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text()).get("status")
+    except (OSError, json.JSONDecodeError):
+        return None   # unreadable (not written by the store's atomic rename): train again
+
+
+def plan(scale: Scale, out: Path) -> list[GroupPlan]:
+    """Every group of `scale` with its done / to-train seeds in `out`; reads, writes nothing."""
+    plans = []
+    for g in scale.groups:
+        status = {s: _status(Path(out), rid) for s, rid in zip(g.seeds, g.run_ids())}
+        plans.append(GroupPlan(g, tuple(s for s in g.seeds if status[s] in DONE),
+                               tuple(s for s in g.seeds if status[s] not in DONE),
+                               tuple(s for s in g.seeds if status[s] == "failed")))
+    return plans
+
+
+def _seeds(seeds) -> str:
+    seeds = list(seeds)
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(map(str, seeds)) or "-"
+
+
+def format_plan(scale: Scale, plans: list[GroupPlan], out: Path) -> str:
+    """The plan as text: one line per group, then the totals."""
+    width = len(str(len(plans)))
+    lines = [f"suite {scale.suite}, scale {scale.name}: {len(plans)} seed groups, "
+             f"{scale.runs} runs, into {out}"]
+    for i, p in enumerate(plans, 1):
+        state = "done" if not p.todo else f"train seeds {_seeds(p.todo)}"
+        if p.todo and p.done:
+            state += f" (done {_seeds(p.done)}; the group is trained in full)"
+        if p.failed_before:
+            state += f" (failed before: {_seeds(p.failed_before)})"
+        lines.append(f"  [{i:>{width}}/{len(plans)}] {p.group.label}, seeds "
+                     f"{_seeds(p.group.seeds)}: {state}")
+    todo = sum(len(p.todo) for p in plans)
+    lines.append(f"{scale.runs - todo} of {scale.runs} runs done, {todo} to train")
+    return "\n".join(lines)
+
+
+def _duration(seconds: float) -> str:
+    seconds = int(round(seconds))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s" if m else f"{s}s"
+
+
+def _copy_atomic(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        shutil.copyfile(src, tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, dst)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _train_group(p: GroupPlan, out: Path, on_interval) -> list[dict]:
+    """Train `p`'s group; record its runs in `todo` in `out`. Returns their rows."""
+    from vebench.experiment import train_and_record
+
+    g = p.group
+    if not p.done:
+        return train_and_record(g.spec, list(g.seeds), out, on_interval)
+    staging = out / ".staging" / g.run_ids()[0]
+    shutil.rmtree(staging, ignore_errors=True)
+    rows = train_and_record(g.spec, list(g.seeds), staging, on_interval)
+    keep = [r for r in rows if r["seed"] in p.todo]
+    for row in keep:   # metrics first, then the row: the store's order
+        rid = row["run_id"]
+        _copy_atomic(staging / "metrics" / f"{rid}.csv", out / "metrics" / f"{rid}.csv")
+        _copy_atomic(staging / "runs" / f"{rid}.json", out / "runs" / f"{rid}.json")
+    results.consolidate(out)
+    shutil.rmtree(staging, ignore_errors=True)
+    return keep
+
+
+def run_scale(scale: Scale, out: Path, echo: Callable[[str], None]) -> Summary:
+    """Train every run of `scale` not done in `out`, with progress through `echo`."""
+    out = Path(out)
+    plans = plan(scale, out)
+    summary = Summary(skipped=sum(len(p.done) for p in plans))
+    total = sum(len(p.todo) for p in plans)
+    todo = [(i, p) for i, p in enumerate(plans, 1) if p.todo]
+    echo(f"suite {scale.suite}, scale {scale.name}: {scale.runs} runs in {len(plans)} seed "
+         f"groups; {summary.skipped} done in {out}, {total} to train")
+    t0, finished = time.perf_counter(), 0
+    for i, p in todo:
+        elapsed = time.perf_counter() - t0
+        eta = _duration(elapsed / finished * (total - finished)) if finished else "-"
+        echo(f"[runs {finished}/{total}] group {i}/{len(plans)}: {p.group.label}, seeds "
+             f"{_seeds(p.todo)} | elapsed {_duration(elapsed)} | ETA {eta}")
+
+        def on_interval(k: int, row: dict, spec=p.group.spec) -> None:
+            returns = ", ".join(f"{r:.1f}" for r in row["eval_return"])
+            echo(f"  interval {k + 1}/{spec.evals}: env steps {int(row['env_steps'][0])}, "
+                 f"eval return [{returns}], {row['time_train_s'][0]:.1f}s")
+
+        for row in _train_group(p, out, on_interval):
+            setattr(summary, row["status"], getattr(summary, row["status"]) + 1)
+            detail = row["error"].splitlines()[0] if row["status"] == "failed" else \
+                f"final return {row['final_return']:.1f}"
+            echo(f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
+                 f"wall {row['wall_s']:.0f}s")
+        finished += len(p.todo)
+    if out.is_dir():
+        results.consolidate(out)
+    echo(f"[runs {finished}/{total}] finished in {_duration(time.perf_counter() - t0)}")
+    return summary
