@@ -123,3 +123,48 @@ def test_actor_expansion_gradient_through_the_learned_model_is_finite_and_nonzer
     flat = _actor_expansion_grad(env, LearnedDynamics(env, ensemble),
                                  ensemble.init(jax.random.PRNGKey(5)))
     assert np.all(np.isfinite(flat)) and np.abs(flat).max() > 0
+
+
+def _window(terminated, truncated):
+    """One window of K = 3 transitions with obs = [t, 0], action = [t / 10], reward = t + 1."""
+    t = jnp.arange(3.0)
+    obs = jnp.stack([t, jnp.zeros(3)], -1)[None]
+    nxt = jnp.stack([t + 0.5, jnp.zeros(3)], -1)[None]   # a successor distinct from obs_{j+1}
+    return Transition(obs=obs, action=(t / 10)[None, :, None], reward=(t + 1)[None],
+                      next_obs=nxt, terminated=jnp.array([terminated]),
+                      truncated=jnp.array([truncated]), q=obs[..., :1], qd=obs[..., 1:],
+                      next_q=nxt[..., :1], next_qd=nxt[..., 1:],
+                      behaviour_logp=jnp.log(jnp.array([[0.5, 0.5, 0.25]])))
+
+
+def _window_fns():
+    act = lambda obs, key: (jnp.zeros(obs.shape[:-1] + (1,)), jnp.full(obs.shape[:-1], LOGP))
+    q = lambda obs, a: obs[..., 0] * 10.0 + a[..., 0]
+    log_pi = lambda obs, a: jnp.log(jnp.where(obs[..., 0] < 1.5, 1.0, 0.125))  # pi(1)=1, pi(2)=1/8
+    return act, q, log_pi
+
+
+def test_retrace_target_indices_by_hand():
+    act, q, log_pi = _window_fns()
+    v = lambda x: 10.0 * x - ALPHA * LOGP                    # V(next_obs) with a' = 0
+    # c_1 = min(1, 1/0.5) = 1; c_2 = min(1, 0.125/0.25) = 0.5; q_1 = Q([1,0], 0.1) = 10.1,
+    # q_2 = Q([2,0], 0.2) = 20.2; successors 0.5, 1.5, 2.5; rewards 1, 2, 3.
+    g2 = 3 + GAMMA * v(2.5)
+    g1 = 2 + GAMMA * (v(1.5) - 0.5 * 20.2 + 0.5 * g2)
+    g0 = 1 + GAMMA * (v(0.5) - 1.0 * 10.1 + 1.0 * g1)
+    got = ve.retrace_target(_window([False] * 3, [False] * 3), act, q, log_pi, ALPHA, GAMMA, 1.0,
+                            jax.random.PRNGKey(0))
+    np.testing.assert_allclose(got, [g0], rtol=1e-6)
+
+
+def test_retrace_target_stops_at_truncation_and_termination():
+    act, q, log_pi = _window_fns()
+    v = lambda x: 10.0 * x - ALPHA * LOGP
+    # Truncated after transition 0: bootstrap V of its own successor (0.5), nothing after.
+    got = ve.retrace_target(_window([False] * 3, [True, False, False]), act, q, log_pi, ALPHA,
+                            GAMMA, 1.0, jax.random.PRNGKey(0))
+    np.testing.assert_allclose(got, [1 + GAMMA * v(0.5)], rtol=1e-6)
+    # Terminated at transition 0: the reward alone.
+    got = ve.retrace_target(_window([True, False, False], [False] * 3), act, q, log_pi, ALPHA,
+                            GAMMA, 1.0, jax.random.PRNGKey(0))
+    np.testing.assert_allclose(got, [1.0], rtol=1e-6)

@@ -14,12 +14,14 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from vebench.targets import off_policy_returns
+from vebench.targets import off_policy_returns, retrace_traces
 
 # act(obs [B, O], key) -> (action [B, A], log pi(action) [B]); reparameterised for SAC.
 ActFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
 # value(obs [B, O], action [B, A]) -> min of the double-Q [B].
 QFn = Callable[[jax.Array, jax.Array], jax.Array]
+# log_pi(obs [..., O], action [..., A]) -> log pi(action|obs) [...] of the target policy.
+LogPiFn = Callable[[jax.Array, jax.Array], jax.Array]
 
 
 class Rollout(NamedTuple):
@@ -143,3 +145,24 @@ def actor_expansion_objective(model, model_params, act: ActFn, q_fn: QFn, batch,
 
     per_sample, logp0 = jax.vmap(one)(jax.random.split(key, particles))
     return per_sample.mean() / (horizon + 1), logp0
+
+
+def retrace_target(window, act: ActFn, q_target: QFn, log_pi: LogPiFn, alpha, gamma: float,
+                   lambda_: float, key) -> jax.Array:
+    """Retrace target for Q(s_0, a_0) from replay windows (model-free), one sample of V.
+
+    `window` is a Transition [B, K] of K = H + 1 consecutive transitions j = 0..K-1. In the
+    indices of `off_policy_returns`: r_t, discount_t from transition j; v_t = V(next_obs_j) from
+    each transition's own successor (so a truncated episode bootstraps from its true last
+    state); q_t = Q(obs_{j+1}, action_{j+1}) and c_t = lambda min(1, pi/mu) of the action taken
+    at obs_{j+1}, zero where transition j ended its episode (terminated or truncated), so the
+    window never follows into the next episode. Returns [B].
+    """
+    next_action, next_logp = act(window.next_obs, key)
+    v_t = q_target(window.next_obs, next_action) - alpha * next_logp              # [B, K]
+    q_t = q_target(window.obs[:, 1:], window.action[:, 1:])                       # [B, K-1]
+    ended = jnp.logical_or(window.terminated[:, :-1], window.truncated[:, :-1])
+    c_t = retrace_traces(log_pi(window.obs[:, 1:], window.action[:, 1:]),
+                         window.behaviour_logp[:, 1:], ended, lambda_)
+    discount_t = gamma * (1.0 - window.terminated)
+    return off_policy_returns(q_t, v_t, window.reward, discount_t, c_t)[:, 0]

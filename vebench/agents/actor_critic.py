@@ -138,7 +138,10 @@ class ActorCritic:
         act = self.act_fn(target_policy, norm)
         q_target = self.q_fn(state.target_critic, norm)
         if cfg.expansion == "retrace" and cfg.horizon > 0:
-            return self._retrace_target(state, norm, batch, alpha, act, q_target, key)
+            log_pi = lambda obs, action: self._log_pi(target_policy, norm, obs, action)  # noqa
+            return jax.vmap(lambda k: ve.retrace_target(
+                batch, act, q_target, log_pi, alpha, cfg.discount, cfg.retrace_lambda, k))(
+                jax.random.split(key, cfg.particles)).mean(0)
         if cfg.expansion == "critic" and cfg.horizon > 0:
             return ve.critic_expansion_target(self.model, model_params, act, q_target, batch,
                                               alpha, cfg.discount, cfg.horizon, cfg.particles, key)
@@ -147,25 +150,6 @@ class ActorCritic:
             next_action, next_logp = act(batch.next_obs, key)
             v = q_target(batch.next_obs, next_action) - alpha * next_logp
             return batch.reward + cfg.discount * (1.0 - batch.terminated) * v
-
-        return jax.vmap(one)(jax.random.split(key, cfg.particles)).mean(0)
-
-    def _retrace_target(self, state, norm, window, alpha, act, q_target, key):
-        """Retrace on replay windows [B, K] (K = H + 1 transitions), c = lambda min(1, pi/mu)."""
-        cfg = self.cfg
-        target_policy = state.policy if self.is_sac else state.target_policy
-
-        def one(key):
-            # V(s_{j+1}) from each transition's own successor, so truncated episodes bootstrap
-            # from their true last state.
-            next_action, next_logp = act(window.next_obs, key)
-            v_t = q_target(window.next_obs, next_action) - alpha * next_logp       # [B, K]
-            q_t = q_target(window.obs[:, 1:], window.action[:, 1:])                # [B, K-1]
-            log_pi = self._log_pi(target_policy, norm, window.obs[:, 1:], window.action[:, 1:])
-            ended = jnp.logical_or(window.terminated[:, :-1], window.truncated[:, :-1])
-            c_t = retrace_traces(log_pi, window.behaviour_logp[:, 1:], ended, cfg.retrace_lambda)
-            discount_t = cfg.discount * (1.0 - window.terminated)
-            return off_policy_returns(q_t, v_t, window.reward, discount_t, c_t)[:, 0]
 
         return jax.vmap(one)(jax.random.split(key, cfg.particles)).mean(0)
 
