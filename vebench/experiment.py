@@ -34,9 +34,8 @@ def tidy_metrics(result: TrainResult, ids: list[str]) -> pd.DataFrame:
 
 
 def run_rows(spec: RunSpec, seeds: list[int], result: TrainResult | None, *, started: str,
-             wall_s: float, error: str | None = None) -> list[dict]:
+             wall_s: float, prov: dict, error: str | None = None) -> list[dict]:
     """One runs-table row per seed: spec, seed, status, provenance and wall times."""
-    prov = results.provenance()
     rows = []
     for j, seed in enumerate(seeds):
         row = {"run_id": run_id(spec, seed), "seed": seed, "method": spec.method, **spec.to_dict(),
@@ -65,6 +64,7 @@ def train_and_record(spec: RunSpec, seeds: list[int], out: Path,
     except KeyboardInterrupt. Returns the rows written.
     """
     spec = spec.resolve()
+    prov = results.provenance()  # the code that runs is the code at the start
     started, t0 = _now(), time.perf_counter()
     try:
         result = make_train(spec).train(seeds, on_interval)
@@ -72,11 +72,12 @@ def train_and_record(spec: RunSpec, seeds: list[int], out: Path,
         raise
     except Exception as exc:  # a failed run is a result, recorded with its error
         rows = run_rows(spec, seeds, None, started=started, wall_s=time.perf_counter() - t0,
-                        error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}")
+                        prov=prov, error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}")
         for row in rows:
             results.write_run(out, row, pd.DataFrame(columns=list(results.METRIC_COLUMNS)))
         return rows
-    rows = run_rows(spec, seeds, result, started=started, wall_s=time.perf_counter() - t0)
+    rows = run_rows(spec, seeds, result, started=started, wall_s=time.perf_counter() - t0,
+                    prov=prov)
     metrics = tidy_metrics(result, [r["run_id"] for r in rows])
     for row in rows:
         results.write_run(out, row, metrics[metrics.run_id == row["run_id"]])
