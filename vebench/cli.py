@@ -99,13 +99,15 @@ def list_cli(
         loaded = [suites.load(suite)] if suite else suites.load_all()
     except suites.SuiteError as exc:
         fail(str(exc))
-    typer.echo("cost: sample-steps the updates evaluate, sum over runs of "
-               "updates x batch x (1 + H x P), in units of 1e9 (a relative measure)")
-    typer.echo(f"{'suite':<22}{'scale':<7}{'groups':>7}{'runs':>7}{'env steps':>12}{'cost':>10}")
+    typer.echo("cost: the sample-steps the updates evaluate, summed over runs: updates x batch "
+               "x (1 + H x P), in units of 1e9; a relative measure (simulator steps and AE's "
+               "backward pass cost more than it counts)")
+    typer.echo(f"{'suite / scale':<24}{'groups':>7}{'runs':>7}{'env steps':>14}{'cost':>10}")
     for s in loaded:
+        typer.echo(f"{s.name}: {s.description}")
         for name, scale in s.scales.items():
-            typer.echo(f"{s.name:<22}{name:<7}{len(scale.groups):>7}{scale.runs:>7}"
-                       f"{scale.env_steps:>12,}{scale.cost / 1e9:>10.3g}")
+            typer.echo(f"  {name:<22}{len(scale.groups):>7}{scale.runs:>7}"
+                       f"{scale.env_steps:>14,}{scale.cost / 1e9:>10.3g}  {scale.description}")
 
 
 @app.command("run")

@@ -40,7 +40,7 @@ def run_rows(spec: RunSpec, seeds: list[int], result: TrainResult | None, *, sta
     for j, seed in enumerate(seeds):
         row = {"run_id": run_id(spec, seed), "seed": seed, "method": spec.method, **spec.to_dict(),
                **prov, "started_at": started, "finished_at": _now(), "wall_s": wall_s,
-               "seeds_in_program": len(seeds)}
+               "program_seeds": ",".join(map(str, seeds))}
         row["hidden"] = str(spec.hidden)
         row["model_hidden"] = str(spec.model_hidden)
         if result is None:

@@ -9,6 +9,7 @@ low digits of every loss). So a group is always trained with all its seeds: a pa
 group (a kill between the writes of its runs, or a suite whose seed list grew) is trained in
 full into DIR/.staging/, and only its missing runs are copied into DIR, byte for byte. Its done
 runs are never rewritten. The numbers of every run then equal those of an uninterrupted run.
+One runner at a time per DIR (DIR/.staging is its scratch space, cleared when it starts).
 """
 
 from __future__ import annotations
@@ -144,6 +145,7 @@ def _train_group(p: GroupPlan, out: Path, on_interval) -> list[dict]:
 def run_scale(scale: Scale, out: Path, echo: Callable[[str], None]) -> Summary:
     """Train every run of `scale` not done in `out`, with progress through `echo`."""
     out = Path(out)
+    shutil.rmtree(out / ".staging", ignore_errors=True)   # a killed runner's leftovers
     plans = plan(scale, out)
     summary = Summary(skipped=sum(len(p.done) for p in plans))
     total = sum(len(p.todo) for p in plans)

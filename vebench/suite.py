@@ -281,7 +281,8 @@ def _build(path: Path, data: dict) -> Suite:
         if not isinstance(data.get(key, ""), str):
             raise check.error(key, f"{data[key]!r} is not a string")
     if "scales" not in data or not data["scales"]:
-        raise check.error("scales", f"a suite needs at least one scale; allowed: {', '.join(SCALES)}")
+        raise check.error("scales", "a suite needs at least one scale; allowed: "
+                                    f"{', '.join(SCALES)}")
     base_fixed = check.fields(data.get("fixed", {}), "fixed")
     base_grid = check.grid(data.get("grid", {}), "grid")
     base_methods = check.methods(data["methods"], "methods") if "methods" in data else [{}]

@@ -1,0 +1,192 @@
+"""The suite runner on a tiny point-mass suite: --dry-run writes nothing; a run killed with
+SIGKILL and run again ends with exactly the results of an uninterrupted run; a partially done
+group is completed with the numbers of an uninterrupted run; resume trains nothing when all is
+done; a run that raises is recorded as failed, sets the exit status and is retried on resume.
+
+`VEBENCH_SMOKE=1` also runs `vebench run smoke --scale smoke` end to end (minutes)."""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from vebench import results, runner, suite as suites
+from vebench.cli import app
+
+VEBENCH = Path(sys.executable).parent / "vebench"
+
+TINY_SUITE = """
+description = "point mass, two seed groups of two seeds"
+seeds = 2
+[fixed]
+env = "point_mass"
+steps = 600
+min_replay = 256
+batch_size = 32
+evals = 2
+eval_episodes = 4
+hidden = [32, 32]
+profile_phases = false
+[grid]
+horizon = [0, 2]
+[[methods]]
+expansion = "retrace"
+[scales.smoke]
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    path = tmp_path_factory.mktemp("suite") / "tiny.toml"
+    path.write_text(TINY_SUITE)
+    return path
+
+
+def vebench_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
+    return [str(VEBENCH), "run", str(suite), "--scale", "smoke", "--out", str(out),
+            "--cache-dir", str(cache), *extra]
+
+
+def assert_same_results(a: Path, b: Path) -> None:
+    """Same run ids, statuses and final returns; equal metric values (wall times aside); no row
+    twice; the consolidated tables agree with the per-run files."""
+    ra, rb = (results.load_runs(d).sort_values("run_id").reset_index(drop=True) for d in (a, b))
+    assert ra.run_id.is_unique and list(ra.run_id) == list(rb.run_id)
+    cols = ["run_id", "seed", "method", "horizon", "status", "final_return", "env_steps"]
+    pd.testing.assert_frame_equal(ra[cols], rb[cols], check_exact=True)
+    key = ["run_id", "metric", "env_step"]
+    ma, mb = (results.load_metrics(d) for d in (a, b))
+    ma, mb = (m[~m.metric.str.startswith("time_")].sort_values(key).reset_index(drop=True)
+              for m in (ma, mb))
+    assert not ma.duplicated(key).any() and len(ma) > 0
+    pd.testing.assert_frame_equal(ma, mb, check_exact=True)
+    for d in (a, b):
+        assert sorted(pd.read_csv(d / "runs.csv").run_id) == sorted(ra.run_id)
+        assert len(pd.read_csv(d / "metrics.csv")) == len(results.load_metrics(d))
+
+
+def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
+    out, cache = tmp_path / "out", tmp_path / "cache"
+    result = CliRunner().invoke(app, ["run", str(tiny), "--scale", "smoke", "--out", str(out),
+                                      "--cache-dir", str(cache), "--dry-run"])
+    assert result.exit_code == 0, result.output
+    assert "[1/2] sac H=0 P=1 on point_mass, seeds 0,1: train seeds 0,1" in result.output
+    assert "[2/2] sac-retrace H=2 P=1 on point_mass, seeds 0,1: train seeds 0,1" in result.output
+    assert "0 of 4 runs done, 4 to train" in result.output
+    assert not out.exists() and not cache.exists()
+
+
+def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, tmp_path):
+    cache, ref, out = tmp_path / "cache", tmp_path / "ref", tmp_path / "out"
+    done = subprocess.run(vebench_run(tiny, ref, cache), capture_output=True, text=True,
+                          timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
+    assert "[runs 2/4] group 2/2: sac-retrace H=2" in done.stderr and "ETA" in done.stderr
+
+    # Kill -9 as soon as the first run is recorded, then run the same command again.
+    proc = subprocess.Popen(vebench_run(tiny, out, cache), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while not list((out / "runs").glob("*.json")) and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    killed_with = results.completed_run_ids(out)
+    assert 1 <= len(killed_with) < 4
+    again = subprocess.run(vebench_run(tiny, out, cache), capture_output=True, text=True,
+                           timeout=900)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert f"{len(killed_with)} skipped" in again.stdout
+    assert_same_results(out, ref)
+
+    # Everything done: a dry run says so, and a run trains nothing and rewrites no run.
+    before = {p.name: p.read_bytes() for p in (out / "runs").glob("*.json")}
+    plan = subprocess.run(vebench_run(tiny, out, cache, "--dry-run"), capture_output=True,
+                          text=True, timeout=300)
+    assert plan.returncode == 0 and "4 of 4 runs done, 0 to train" in plan.stdout
+    idle = subprocess.run(vebench_run(tiny, out, cache), capture_output=True, text=True,
+                          timeout=300)
+    assert idle.returncode == 0 and "0 complete, 0 diverged, 0 failed, 4 skipped" in idle.stdout
+    assert "] group " not in idle.stderr
+    assert {p.name: p.read_bytes() for p in (out / "runs").glob("*.json")} == before
+
+    # A partially done group (one of its two runs missing) is trained in full, and only the
+    # missing run is recorded: equal to the uninterrupted run, the other run left untouched.
+    part = tmp_path / "part"
+    shutil.copytree(ref, part)
+    group = suites.load(str(tiny)).scale("smoke").groups[1]
+    gone, kept = group.run_ids()[1], group.run_ids()[0]
+    (part / "runs" / f"{gone}.json").unlink()
+    (part / "metrics" / f"{gone}.csv").unlink()
+    kept_bytes = (part / "runs" / f"{kept}.json").read_bytes()
+    plan = subprocess.run(vebench_run(tiny, part, cache, "--dry-run"), capture_output=True,
+                          text=True, timeout=300)
+    assert "train seeds 1 (done 0; the group is trained in full)" in plan.stdout
+    fill = subprocess.run(vebench_run(tiny, part, cache), capture_output=True, text=True,
+                          timeout=900)
+    assert fill.returncode == 0, fill.stderr[-3000:]
+    assert "1 complete, 0 diverged, 0 failed, 3 skipped" in fill.stdout
+    assert (part / "runs" / f"{kept}.json").read_bytes() == kept_bytes
+    assert not list((part / ".staging").glob("*"))
+    assert_same_results(part, ref)
+
+
+def test_a_run_that_raises_is_recorded_failed_and_retried(tiny, tmp_path, monkeypatch):
+    def broken(spec):
+        raise RuntimeError("simulated failure")
+
+    monkeypatch.setattr("vebench.experiment.make_train", broken)
+    scale = suites.load(str(tiny)).scale("smoke")
+    lines: list[str] = []
+    summary = runner.run_scale(scale, tmp_path, lines.append)
+    assert (summary.failed, summary.complete, summary.exit_code) == (4, 0, 1)
+    runs = results.load_runs(tmp_path)
+    assert set(runs.status) == {"failed"} and runs.error.str.contains("simulated failure").all()
+    plans = runner.plan(scale, tmp_path)
+    assert [p.todo for p in plans] == [(0, 1), (0, 1)] == [p.failed_before for p in plans]
+    assert "(failed before: 0,1)" in runner.format_plan(scale, plans, tmp_path)
+    summary = runner.run_scale(scale, tmp_path, lines.append)   # retried, fails again
+    assert (summary.failed, summary.skipped) == (4, 0)
+    assert len(results.load_runs(tmp_path)) == 4                 # rewritten, not duplicated
+
+
+SMOKE_METRICS = {"eval_return", "critic_loss", "actor_loss", "alpha", "entropy",
+                 "critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std",
+                 "model_error", "diverged", "time_train_s", "time_eval_s"}
+
+
+@pytest.mark.skipif(os.environ.get("VEBENCH_SMOKE") != "1", reason="set VEBENCH_SMOKE=1 (minutes)")
+def test_smoke_suite_end_to_end(tmp_path):
+    """`vebench run smoke --scale smoke` with a cold cache: under 10 minutes, every run complete
+    with every metric at every log interval."""
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    done = subprocess.run([str(VEBENCH), "run", "smoke", "--scale", "smoke", "--out", str(out),
+                           "--cache-dir", str(tmp_path / "cache")], capture_output=True,
+                          text=True, timeout=900)
+    wall = time.monotonic() - t0
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert wall < 600, wall
+    scale = suites.load("smoke").scale("smoke")
+    runs = results.load_runs(out).set_index("run_id")
+    metrics = results.load_metrics(out)
+    for g in scale.groups:
+        for rid in g.run_ids():
+            assert runs.loc[rid, "status"] == "complete", (g.label, rid)
+            m = metrics[metrics.run_id == rid]
+            counts = m.groupby("metric").size()
+            assert SMOKE_METRICS <= set(counts.index), (g.label, SMOKE_METRICS - set(counts.index))
+            assert (counts[list(SMOKE_METRICS)] == g.spec.evals).all(), g.label
+            finite = m[m.metric.isin(["eval_return", "critic_loss", "actor_loss"])].value
+            assert finite.notna().all(), g.label
+            if g.spec.model == "learned":
+                assert m[m.metric == "model_error"].value.notna().all(), g.label
