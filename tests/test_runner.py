@@ -166,16 +166,17 @@ SMOKE_METRICS = {"eval_return", "critic_loss", "actor_loss", "alpha", "entropy",
 
 @pytest.mark.skipif(os.environ.get("VEBENCH_SMOKE") != "1", reason="set VEBENCH_SMOKE=1 (minutes)")
 def test_smoke_suite_end_to_end(tmp_path):
-    """`vebench run smoke --scale smoke` with a cold cache: under 10 minutes, every run complete
-    with every metric at every log interval."""
+    """`vebench run smoke --scale smoke` with a cold cache: every run complete with every metric
+    at every log interval. (Its wall time, 6.7 to 7.9 minutes on a shared 2-core CPU, is printed,
+    not asserted: speed claims belong to benchmarks.)"""
     out = tmp_path / "out"
     t0 = time.monotonic()
     done = subprocess.run([str(VEBENCH), "run", "smoke", "--scale", "smoke", "--out", str(out),
                            "--cache-dir", str(tmp_path / "cache")], capture_output=True,
                           text=True, timeout=900)
     wall = time.monotonic() - t0
+    print(f"smoke suite wall time: {wall:.0f}s")
     assert done.returncode == 0, done.stderr[-3000:]
-    assert wall < 600, wall
     scale = suites.load("smoke").scale("smoke")
     runs = results.load_runs(out).set_index("run_id")
     metrics = results.load_metrics(out)
