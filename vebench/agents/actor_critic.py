@@ -25,7 +25,7 @@ from vebench.targets import off_policy_returns, retrace_traces
 class AgentState:
     policy: dict
     critic: dict
-    target_policy: dict   # DDPG's target actor; unused (kept equal to nothing new) by SAC
+    target_policy: dict   # DDPG's Polyak-averaged target actor; SAC keeps its initial copy unused
     target_critic: dict
     policy_opt: optax.OptState
     critic_opt: optax.OptState

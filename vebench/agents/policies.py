@@ -37,11 +37,6 @@ def tanh_gaussian_log_prob(mean, log_std, action):
     return (_gaussian_logpdf(u, mean, log_std) - _log_tanh_jacobian(u)).sum(-1)
 
 
-def tanh_gaussian_entropy_estimate(logp):
-    """Monte-Carlo entropy estimate -E[log pi] from sampled log-densities."""
-    return -logp.mean()
-
-
 def deterministic_action(mean):
     """DDPG's action: tanh of the policy head's mean."""
     return jnp.tanh(mean)
