@@ -75,10 +75,12 @@ def train_and_record(spec: RunSpec, seeds: list[int], out: Path,
                         prov=prov, error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}")
         for row in rows:
             results.write_run(out, row, pd.DataFrame(columns=list(results.METRIC_COLUMNS)))
+        results.consolidate(out)
         return rows
     rows = run_rows(spec, seeds, result, started=started, wall_s=time.perf_counter() - t0,
                     prov=prov)
     metrics = tidy_metrics(result, [r["run_id"] for r in rows])
     for row in rows:
         results.write_run(out, row, metrics[metrics.run_id == row["run_id"]])
+    results.consolidate(out)
     return rows

@@ -4,7 +4,7 @@ Layout of a results directory DIR:
 
     DIR/runs/<run_id>.json      one row of the runs table: spec, seed, status, provenance, times
     DIR/metrics/<run_id>.csv    tidy rows: run_id, env_step, metric, value
-    DIR/runs.csv, DIR/metrics.csv   the consolidated tables, rebuilt after every write
+    DIR/runs.csv, DIR/metrics.csv   the consolidated tables, rebuilt after each seed group
 
 Every file is written to a temporary name and renamed into place (atomic on POSIX), and a run's
 metrics are written before its row, so a run is complete exactly when its row exists. A crash or
@@ -75,13 +75,20 @@ def completed_run_ids(out: Path) -> set[str]:
 
 
 def write_run(out: Path, row: dict[str, Any], metrics: pd.DataFrame) -> None:
-    """Store one run: its metric rows first, then its runs-table row, then the consolidated
-    tables. `metrics` has the columns `METRIC_COLUMNS`."""
+    """Store one run: its metric rows first, then its runs-table row. `metrics` has the columns
+    `METRIC_COLUMNS`. Call `consolidate` once the runs of a group are written."""
     out = Path(out)
     run_id = row["run_id"]
     _atomic_write(out / "metrics" / f"{run_id}.csv", metrics[list(METRIC_COLUMNS)].to_csv(index=False))
     _atomic_write(out / "runs" / f"{run_id}.json", json.dumps(row, sort_keys=True, default=str))
-    consolidate(out)
+
+
+def copy_run(src: Path, dst: Path, run_id: str) -> None:
+    """Copy one complete run from store `src` to store `dst`, in the store's order (metrics,
+    then row), each file atomically and byte for byte."""
+    for kind, suffix in (("metrics", ".csv"), ("runs", ".json")):
+        path = Path(src) / kind / f"{run_id}{suffix}"
+        _atomic_write(Path(dst) / kind / path.name, path.read_text())
 
 
 def load_runs(out: Path) -> pd.DataFrame:

@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import shutil
-import tempfile
 import time
 from pathlib import Path
 from typing import Callable
@@ -108,20 +106,6 @@ def _duration(seconds: float) -> str:
     return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s" if m else f"{s}s"
 
 
-def _copy_atomic(src: Path, dst: Path) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=dst.parent, prefix=f".{dst.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        shutil.copyfile(src, tmp)
-        with open(tmp, "rb+") as f:
-            os.fsync(f.fileno())
-        os.replace(tmp, dst)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _train_group(p: GroupPlan, out: Path, on_interval) -> list[dict]:
     """Train `p`'s group; record its runs in `todo` in `out`. Returns their rows."""
     from vebench.experiment import train_and_record
@@ -133,10 +117,8 @@ def _train_group(p: GroupPlan, out: Path, on_interval) -> list[dict]:
     shutil.rmtree(staging, ignore_errors=True)
     rows = train_and_record(g.spec, list(g.seeds), staging, on_interval)
     keep = [r for r in rows if r["seed"] in p.todo]
-    for row in keep:   # metrics first, then the row: the store's order
-        rid = row["run_id"]
-        _copy_atomic(staging / "metrics" / f"{rid}.csv", out / "metrics" / f"{rid}.csv")
-        _copy_atomic(staging / "runs" / f"{rid}.json", out / "runs" / f"{rid}.json")
+    for row in keep:
+        results.copy_run(staging, out, row["run_id"])
     results.consolidate(out)
     shutil.rmtree(staging, ignore_errors=True)
     return keep
