@@ -13,9 +13,12 @@ $(STAMP): pyproject.toml requirements.lock
 	$(BIN)/python -m pip install -q --no-deps -e .
 	touch $(STAMP)
 
-# The embedded default: SAC on InvertedPendulum at the paper's 10,000-step budget, one seed.
+# The embedded default study end to end: the smoke suite (every agent, expansion, model and run
+# kind at tiny budgets; minutes on 2 CPU cores, resumed if run again), then its report, whose
+# HTML page's path is the last line printed.
 run: $(STAMP)
-	$(BIN)/vebench train --env inverted_pendulum --agent sac --seeds 0 --out results/default
+	$(BIN)/vebench run smoke --scale smoke --out results/smoke
+	$(BIN)/vebench report results/smoke --out reports/smoke
 
 # All tests, the slow learning check included.
 test: $(STAMP)
@@ -37,4 +40,4 @@ bench: $(STAMP) $(PEER_VENV)/.installed
 	$(BIN)/python bench/throughput.py --peer bench/results/brax_peer.json
 
 clean:
-	rm -rf $(VENV) $(PEER_VENV) results bench/results
+	rm -rf $(VENV) $(PEER_VENV) results bench/results reports/smoke

@@ -68,8 +68,8 @@ def assert_same_results(a: Path, b: Path) -> None:
     assert not ma.duplicated(key).any() and len(ma) > 0
     pd.testing.assert_frame_equal(ma, mb, check_exact=True)
     for d in (a, b):
-        assert sorted(pd.read_csv(d / "runs.csv").run_id) == sorted(ra.run_id)
-        assert len(pd.read_csv(d / "metrics.csv")) == len(results.load_metrics(d))
+        assert sorted(results.read_table(d / "runs.csv").run_id) == sorted(ra.run_id)
+        assert len(results.read_table(d / "metrics.csv")) == len(results.load_metrics(d))
 
 
 def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
@@ -167,7 +167,7 @@ SMOKE_METRICS = {"eval_return", "critic_loss", "actor_loss", "alpha", "entropy",
 @pytest.mark.skipif(os.environ.get("VEBENCH_SMOKE") != "1", reason="set VEBENCH_SMOKE=1 (minutes)")
 def test_smoke_suite_end_to_end(tmp_path):
     """`vebench run smoke --scale smoke` with a cold cache: every run complete with every metric
-    at every log interval. (Its wall time, 6.7 to 7.9 minutes on a shared 2-core CPU, is printed,
+    at every log interval; then `vebench report` of it. (Its wall time, 6.7 to 7.9 minutes on a shared 2-core CPU, is printed,
     not asserted: speed claims belong to benchmarks.)"""
     out = tmp_path / "out"
     t0 = time.monotonic()
@@ -191,3 +191,15 @@ def test_smoke_suite_end_to_end(tmp_path):
             assert finite.notna().all(), g.label
             if g.spec.model == "learned":
                 assert m[m.metric == "model_error"].value.notna().all(), g.label
+            for h in g.spec.tv_horizons:   # the target analysis at every evaluation
+                for kind in ("wasserstein", "target_mean", "target_var"):
+                    values = m[m.metric == f"tv_{kind}_h{h}"].value
+                    assert len(values) == g.spec.evals and values.notna().all(), (g.label, h)
+    # ... and the report of it: every figure the smoke suite's runs can make.
+    report = subprocess.run([str(VEBENCH), "report", str(out), "--out", str(tmp_path / "report")],
+                            capture_output=True, text=True, timeout=600)
+    assert report.returncode == 0, report.stderr[-3000:]
+    assert f"report: {tmp_path / 'report' / 'index.html'}" in report.stdout
+    pngs = {p.stem for p in (tmp_path / "report").glob("*.png")}
+    assert {"learning_curves_sac", "learning_curves_ddpg", "horizon_sac",
+            "target_variance"} <= pngs, pngs

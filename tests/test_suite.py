@@ -14,7 +14,7 @@ from vebench.suite import SuiteError
 
 FIVE_ENVS = {"inverted_pendulum", "cartpole_swingup", "hopper", "walker2d", "halfcheetah"}
 STUDIES = ("diminishing-horizon", "model-accuracy", "particles", "ddpg-determinism",
-           "discount-ablation")
+           "discount-ablation", "target-variance")
 
 # (suite, scale) -> (seed groups, runs), with the arithmetic.
 COUNTS = {
@@ -42,8 +42,13 @@ COUNTS = {
     # 4 discounts x (4 horizons up to 10 + 1); x 3 seeds.
     ("discount-ablation", "cpu"): (4 * 5, 4 * 5 * 3),
     ("discount-ablation", "smoke"): (2 * 2, 8),
-    # 6 method rows x 2 seeds.
-    ("smoke", "smoke"): (6, 12),
+    # target-variance: one plain SAC run per environment with the target analysis; the paper's
+    # figure is one training run (one seed).
+    ("target-variance", "paper"): (5, 5),
+    ("target-variance", "cpu"): (1, 2),
+    ("target-variance", "smoke"): (1, 2),
+    # 7 method rows x 2 seeds.
+    ("smoke", "smoke"): (7, 14),
 }
 
 
@@ -112,6 +117,33 @@ def test_smoke_suite_covers_every_kind(loaded):
     assert {s.expansion for s in specs} == {"none", "critic", "actor", "retrace"}
     assert {s.model for s in specs} == {"none", "oracle", "learned"}
     assert "hopper" in {s.env for s in specs} and max(s.particles for s in specs) > 1
+    assert any(s.tv_horizons for s in specs)   # the target-variance kind of run
+
+
+def test_target_variance_is_the_papers_analysis(loaded):
+    s = loaded["target-variance"].scale("paper")
+    assert {g.spec.env for g in s.groups} == FIVE_ENVS
+    for g in s.groups:
+        assert (g.spec.agent, g.spec.expansion, g.spec.horizon) == ("sac", "none", 0)
+        assert g.spec.tv_horizons == (0, 1, 3, 5, 10, 20, 30)
+        assert (g.spec.tv_particles, g.spec.tv_mc_steps, g.spec.tv_samples, g.spec.evals) == \
+            (100, 300, 10_000, 25)
+
+
+def test_only_keeps_the_matching_groups(loaded):
+    s = loaded["diminishing-horizon"].scale("cpu")
+    part = s.only(suites.parse_only(["env=inverted_pendulum", "expansion=none,retrace"]))
+    assert [(g.spec.method, g.spec.horizon) for g in part.groups] == \
+        [("sac", 0)] + [("sac-retrace", h) for h in (1, 3, 5, 10, 20, 30)]
+    assert part.runs == 7 * 3 and {g.spec.env for g in part.groups} == {"inverted_pendulum"}
+    assert len(s.only({"horizon": ("0", "5")}).groups) == 2 * (1 + 5)
+    with pytest.raises(SuiteError, match="--only: unknown field 'envx'; allowed: action_repeat"):
+        s.only({"envx": ("1",)})
+    with pytest.raises(SuiteError, match="--only env=mars: no seed group of "
+                                         "diminishing-horizon/cpu matches"):
+        s.only({"env": ("mars",)})
+    with pytest.raises(SuiteError, match="--only 'env'; allowed: FIELD=VALUE"):
+        suites.parse_only(["env"])
 
 
 GOOD = """
@@ -192,6 +224,8 @@ def test_list_shows_every_suite_and_scale():
     (["nope", "--scale", "smoke"], "unknown suite 'nope'; allowed: ddpg-determinism"),
     (["smoke", "--scale", "huge"], "unknown scale 'huge' for suite 'smoke'; allowed: smoke"),
     (["diminishing-horizon", "--scale", "big"], "allowed: smoke, cpu, paper"),
+    (["smoke", "--scale", "smoke", "--only", "env=mars"], "--only env=mars: no seed group"),
+    (["smoke", "--scale", "smoke", "--only", "horizon"], "--only 'horizon'; allowed"),
 ])
 def test_run_bad_input_exits_2_and_writes_nothing(tmp_path, args, message):
     out, cache = tmp_path / "out", tmp_path / "cache"

@@ -5,7 +5,6 @@ import dataclasses
 
 import jax
 import numpy as np
-import pandas as pd
 import pytest
 
 from vebench import results
@@ -86,8 +85,8 @@ def test_divergence_is_caught_and_recorded(tmp_path):
 
 def test_train_and_record_writes_tidy_tables(tmp_path, sac_trainer):
     rows = train_and_record(sac_trainer.spec, [0, 1], tmp_path)
-    runs = pd.read_csv(tmp_path / "runs.csv")
-    metrics = pd.read_csv(tmp_path / "metrics.csv")
+    runs = results.read_table(tmp_path / "runs.csv")
+    metrics = results.read_table(tmp_path / "metrics.csv")
     assert sorted(runs.run_id) == sorted(r["run_id"] for r in rows)
     assert set(runs.status) == {"complete"}
     for col in ("git_commit", "versions", "device", "compile_s", "train_s", "evaluate_s",

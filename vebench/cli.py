@@ -115,10 +115,16 @@ def run_cli(
     suite: Annotated[str, typer.Argument(help="a suite name (see `vebench list`) or a .toml path")],
     scale: Annotated[str, typer.Option(help="smoke, cpu or paper")],
     out: Annotated[Optional[Path], typer.Option(help="results directory (default results/SUITE/SCALE)")] = None,
+    only: Annotated[Optional[list[str]], typer.Option(
+        help="keep the seed groups whose FIELD is one of the values, e.g. env=hopper or "
+             "expansion=none,retrace (repeatable; all must match)")] = None,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="print the plan, write nothing")] = False,
     cache_dir: Annotated[Optional[Path], typer.Option(help="JAX compilation cache")] = DEFAULT_CACHE,
 ) -> None:
     """Run every run of SUITE at SCALE not yet done in OUT (run again to resume).
+
+    --only runs part of a scale (one environment, some methods, a cluster node's share); the
+    rest can be run later into the same OUT.
 
     Exit status: 0 if no run failed, 1 if any failed, 2 for bad input (nothing written).
     """
@@ -127,6 +133,8 @@ def run_cli(
     try:
         loaded = suites.load(suite)
         chosen = loaded.scale(scale)
+        if only:
+            chosen = chosen.only(suites.parse_only(only))
     except suites.SuiteError as exc:
         fail(str(exc))
     out = out if out is not None else Path("results") / loaded.name / scale
@@ -146,3 +154,75 @@ def run_cli(
     typer.echo(f"summary: {summary.line()}; results: {out / 'runs.csv'} and "
                f"{out / 'metrics.csv'}")
     raise typer.Exit(summary.exit_code)
+
+
+def _default_report_dir(results_dir: Path) -> Path:
+    """reports/<results path without a leading 'results', joined by '-'>."""
+    parts = list(results_dir.parts)
+    if parts and parts[0] == "results":
+        parts = parts[1:]
+    name = "-".join(p for p in parts if p not in ("", ".", "..", "/")) or "results"
+    return Path("reports") / name
+
+
+def _results_dir(path: Path) -> None:
+    if not path.exists():
+        fail(f"results directory {str(path)!r} does not exist; allowed: a directory written by "
+             "`vebench run` or `vebench train`")
+    if not path.is_dir():
+        fail(f"{str(path)!r} is a file; allowed: a results directory")
+
+
+@app.command("report")
+def report_cli(
+    results_dir: Annotated[Path, typer.Argument(help="results directory (every store below it "
+                                                      "is read)")],
+    out: Annotated[Optional[Path], typer.Option(help="report directory (default reports/NAME)")] = None,
+) -> None:
+    """Write the report of RESULTS_DIR: figures (PNG), tables (CSV, Markdown), one HTML page."""
+    _results_dir(results_dir)
+    out = out if out is not None else _default_report_dir(results_dir)
+    if out.exists() and not out.is_dir():
+        fail(f"--out {str(out)!r} is a file; allowed: a directory (new or existing)")
+    from vebench.report import data, write
+
+    res = data.load(results_dir)
+    rep = write.build(res, str(results_dir))
+    page = write.write(rep, out)
+    typer.echo(f"{len(res.runs)} runs from {len(res.stores)} result stores; "
+               f"{len(rep.figures)} figures, {len(rep.tables)} tables")
+    for line in rep.missing:
+        typer.echo(f"missing: {line}")
+    claims = rep.tables.get("claims")
+    if claims is not None:
+        for row in claims[0].itertuples():
+            typer.echo(f"claim {row.claim}: {row.verdict} ({row.cells})")
+    typer.echo(f"report: {page}")
+
+
+@app.command("time-table")
+def time_table_cli(
+    results_dir: Annotated[Path, typer.Argument(help="results directory")],
+    compare_paper: Annotated[bool, typer.Option("--compare-paper", help="the paper's A100 "
+                                                "figures beside the measured ones")] = False,
+    csv: Annotated[Optional[Path], typer.Option(help="CSV file (default reports/NAME/time_table.csv)")] = None,
+) -> None:
+    """The computation-time table: environment x method rows, H columns, ratio to H = 0."""
+    _results_dir(results_dir)
+    csv = csv if csv is not None else _default_report_dir(results_dir) / "time_table.csv"
+    if csv.is_dir():
+        fail(f"--csv {str(csv)!r} is a directory; allowed: a file path")
+    from vebench import results
+    from vebench.report import data, timetable
+
+    res = data.load(results_dir)
+    table = timetable.measured(data.per_run(res)) if not res.empty else None
+    if table is None or table.empty:
+        typer.echo(f"no timed runs in {results_dir}: run `vebench run SUITE --scale SCALE --out "
+                   f"{results_dir}` first; nothing written")
+        return
+    if compare_paper:
+        table = timetable.with_paper(table)
+    typer.echo(timetable.markdown(table, compare_paper))
+    results.atomic_write(csv, table.to_csv(index=False))
+    typer.echo(f"csv: {csv}")

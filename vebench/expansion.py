@@ -111,21 +111,34 @@ def soft_expansion_from(roll: Rollout, first_reward: jax.Array | None, first_dis
     return off_policy_returns(zeros, v_t, r_t, d_t, jnp.ones_like(zeros))[..., 0]
 
 
-def critic_expansion_target(model, model_params, act: ActFn, q_target: QFn, batch, alpha,
-                            gamma: float, horizon: int, particles: int, key) -> jax.Array:
-    """CE target for Q(s, a): r + gamma (Q^H(s', a') - alpha log pi(a'|s')), averaged over
-    `particles` rollouts of H model steps from the real successor s'. `batch` is a Transition
-    [B]; returns [B] (no gradient is meant to flow through it)."""
+def critic_expansion_particles(model, model_params, act: ActFn, q_target: QFn | None, batch,
+                               alpha, gamma: float, horizon: int, particles: int, key,
+                               sequential: bool = False) -> jax.Array:
+    """`particles` samples of the CE target for Q(s, a): r + gamma (Q^H(s', a') -
+    alpha log pi(a'|s')), each from its own H-step rollout from the real successor s'. `batch`
+    is a Transition [B]; returns [P, B]. With `q_target` None nothing is bootstrapped after
+    step H (a soft Monte-Carlo return of H steps). `sequential` computes the particles one
+    after another (`lax.map`: memory of one particle) instead of vmapped."""
     alive = ~batch.terminated
     first_discount = gamma * alive
 
     def one(key):
         roll = rollout(model, model_params, act, batch.next_obs, batch.next_q, batch.next_qd,
                        horizon, key, alive)
-        q_last = q_target(roll.last_obs, roll.last_action)
+        q_last = q_target(roll.last_obs, roll.last_action) if q_target is not None \
+            else jnp.zeros(roll.alive_last.shape)
         return soft_expansion_from(roll, batch.reward, first_discount, alpha, gamma, q_last)
 
-    return jax.vmap(one)(jax.random.split(key, particles)).mean(0)
+    keys = jax.random.split(key, particles)
+    return jax.lax.map(one, keys) if sequential else jax.vmap(one)(keys)
+
+
+def critic_expansion_target(model, model_params, act: ActFn, q_target: QFn, batch, alpha,
+                            gamma: float, horizon: int, particles: int, key) -> jax.Array:
+    """CE target for Q(s, a): the mean of `critic_expansion_particles` over its P particles.
+    Returns [B] (no gradient is meant to flow through it)."""
+    return critic_expansion_particles(model, model_params, act, q_target, batch, alpha, gamma,
+                                      horizon, particles, key).mean(0)
 
 
 def actor_expansion_objective(model, model_params, act: ActFn, q_fn: QFn, batch, alpha,

@@ -34,13 +34,16 @@ def tidy_metrics(result: TrainResult, ids: list[str]) -> pd.DataFrame:
 
 
 def run_rows(spec: RunSpec, seeds: list[int], result: TrainResult | None, *, started: str,
-             wall_s: float, prov: dict, error: str | None = None) -> list[dict]:
-    """One runs-table row per seed: spec, seed, status, provenance and wall times."""
+             wall_s: float, prov: dict, error: str | None = None,
+             tags: dict | None = None) -> list[dict]:
+    """One runs-table row per seed: spec, seed, status, provenance, wall times and `tags` (the
+    suite and scale that asked for the run; empty strings for `vebench train`)."""
     rows = []
     for j, seed in enumerate(seeds):
         row = {"run_id": run_id(spec, seed), "seed": seed, "method": spec.method, **spec.to_dict(),
                **prov, "started_at": started, "finished_at": _now(), "wall_s": wall_s,
-               "program_seeds": ",".join(map(str, seeds))}
+               "program_seeds": ",".join(map(str, seeds)),
+               "suite": "", "scale": "", **(tags or {})}
         row["hidden"] = str(spec.hidden)
         row["model_hidden"] = str(spec.model_hidden)
         if result is None:
@@ -57,7 +60,8 @@ def run_rows(spec: RunSpec, seeds: list[int], result: TrainResult | None, *, sta
 
 
 def train_and_record(spec: RunSpec, seeds: list[int], out: Path,
-                     on_interval: Callable[[int, dict], None] | None = None) -> list[dict]:
+                     on_interval: Callable[[int, dict], None] | None = None,
+                     tags: dict | None = None) -> list[dict]:
     """Train `seeds` of `spec` as one program and write every run to `out`.
 
     A run that raises is recorded with status 'failed' and its error; nothing is re-raised
@@ -72,13 +76,14 @@ def train_and_record(spec: RunSpec, seeds: list[int], out: Path,
         raise
     except Exception as exc:  # a failed run is a result, recorded with its error
         rows = run_rows(spec, seeds, None, started=started, wall_s=time.perf_counter() - t0,
-                        prov=prov, error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}")
+                        prov=prov, error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}",
+                        tags=tags)
         for row in rows:
             results.write_run(out, row, pd.DataFrame(columns=list(results.METRIC_COLUMNS)))
         results.consolidate(out)
         return rows
     rows = run_rows(spec, seeds, result, started=started, wall_s=time.perf_counter() - t0,
-                    prov=prov)
+                    prov=prov, tags=tags)
     metrics = tidy_metrics(result, [r["run_id"] for r in rows])
     for row in rows:
         results.write_run(out, row, metrics[metrics.run_id == row["run_id"]])

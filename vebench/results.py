@@ -30,12 +30,15 @@ METRIC_COLUMNS = ("run_id", "env_step", "metric", "value")
 PACKAGES = ("jax", "jaxlib", "brax", "flax", "optax")
 
 
-def _atomic_write(path: Path, text: str) -> None:
+def atomic_write(path: Path, content: str | bytes) -> None:
+    """Write `content` to `path` through a temporary file renamed into place: readers see the
+    old file or the new one, never a part."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb" if isinstance(content, bytes) else "w") as f:
+            f.write(content)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -79,8 +82,8 @@ def write_run(out: Path, row: dict[str, Any], metrics: pd.DataFrame) -> None:
     `METRIC_COLUMNS`. Call `consolidate` once the runs of a group are written."""
     out = Path(out)
     run_id = row["run_id"]
-    _atomic_write(out / "metrics" / f"{run_id}.csv", metrics[list(METRIC_COLUMNS)].to_csv(index=False))
-    _atomic_write(out / "runs" / f"{run_id}.json", json.dumps(row, sort_keys=True, default=str))
+    atomic_write(out / "metrics" / f"{run_id}.csv", metrics[list(METRIC_COLUMNS)].to_csv(index=False))
+    atomic_write(out / "runs" / f"{run_id}.json", json.dumps(row, sort_keys=True, default=str))
 
 
 def copy_run(src: Path, dst: Path, run_id: str) -> None:
@@ -88,7 +91,12 @@ def copy_run(src: Path, dst: Path, run_id: str) -> None:
     then row), each file atomically and byte for byte."""
     for kind, suffix in (("metrics", ".csv"), ("runs", ".json")):
         path = Path(src) / kind / f"{run_id}{suffix}"
-        _atomic_write(Path(dst) / kind / path.name, path.read_text())
+        atomic_write(Path(dst) / kind / path.name, path.read_text())
+
+
+def read_table(path: Path) -> pd.DataFrame:
+    """A consolidated table (runs.csv or metrics.csv) with its run ids as text."""
+    return pd.read_csv(path, dtype={"run_id": str})
 
 
 def load_runs(out: Path) -> pd.DataFrame:
@@ -104,7 +112,8 @@ def load_runs(out: Path) -> pd.DataFrame:
 def load_metrics(out: Path) -> pd.DataFrame:
     """Tidy metric rows of every completed run (rows of runs without a runs row are ignored)."""
     done = completed_run_ids(out)
-    frames = [pd.read_csv(p) for p in sorted((Path(out) / "metrics").glob("*.csv"))
+    # Ids are text: read as numbers, an id like '45800455e499' would become a float.
+    frames = [pd.read_csv(p, dtype={"run_id": str}) for p in sorted((Path(out) / "metrics").glob("*.csv"))
               if p.stem in done]
     if not frames:
         return pd.DataFrame(columns=list(METRIC_COLUMNS))
@@ -114,5 +123,5 @@ def load_metrics(out: Path) -> pd.DataFrame:
 def consolidate(out: Path) -> None:
     """Rebuild DIR/runs.csv and DIR/metrics.csv from the per-run files."""
     out = Path(out)
-    _atomic_write(out / "runs.csv", load_runs(out).to_csv(index=False))
-    _atomic_write(out / "metrics.csv", load_metrics(out).to_csv(index=False))
+    atomic_write(out / "runs.csv", load_runs(out).to_csv(index=False))
+    atomic_write(out / "metrics.csv", load_metrics(out).to_csv(index=False))

@@ -106,16 +106,18 @@ def _duration(seconds: float) -> str:
     return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s" if m else f"{s}s"
 
 
-def _train_group(p: GroupPlan, out: Path, on_interval) -> list[dict]:
-    """Train `p`'s group; record its runs in `todo` in `out`. Returns their rows."""
+def _train_group(p: GroupPlan, out: Path, on_interval, suite: str, scale: str) -> list[dict]:
+    """Train `p`'s group; record its runs in `todo` in `out`, tagged with the suite and scale.
+    Returns their rows."""
     from vebench.experiment import train_and_record
 
     g = p.group
+    tags = {"suite": suite, "scale": scale}
     if not p.done:
-        return train_and_record(g.spec, list(g.seeds), out, on_interval)
+        return train_and_record(g.spec, list(g.seeds), out, on_interval, tags)
     staging = out / ".staging" / g.run_ids()[0]
     shutil.rmtree(staging, ignore_errors=True)
-    rows = train_and_record(g.spec, list(g.seeds), staging, on_interval)
+    rows = train_and_record(g.spec, list(g.seeds), staging, on_interval, tags)
     keep = [r for r in rows if r["seed"] in p.todo]
     for row in keep:
         results.copy_run(staging, out, row["run_id"])
@@ -146,7 +148,7 @@ def run_scale(scale: Scale, out: Path, echo: Callable[[str], None]) -> Summary:
             echo(f"  interval {k + 1}/{spec.evals}: env steps {int(row['env_steps'][0])}, "
                  f"eval return [{returns}], {row['time_train_s'][0]:.1f}s")
 
-        for row in _train_group(p, out, on_interval):
+        for row in _train_group(p, out, on_interval, scale.suite, scale.name):
             setattr(summary, row["status"], getattr(summary, row["status"]) + 1)
             detail = row["error"].splitlines()[0] if row["status"] == "failed" else \
                 f"final return {row['final_return']:.1f}"

@@ -69,6 +69,13 @@ class RunSpec:
     model_batch_size: int = 256
     model_pretrain_steps: int = 1000
     model_updates_per_step: int = 1
+    # Target-distribution analysis at every evaluation (suite target-variance; off when empty):
+    # for tv_samples replay samples, tv_particles particles of the H-step target for each H in
+    # tv_horizons and of a tv_mc_steps-step Monte-Carlo return, with the oracle.
+    tv_horizons: tuple[int, ...] = ()
+    tv_particles: int = 100
+    tv_samples: int = 10_000
+    tv_mc_steps: int = 300
 
     def resolve(self) -> "RunSpec":
         """Fill environment defaults, then validate; raises `SpecError`."""
@@ -97,7 +104,7 @@ class RunSpec:
             raise SpecError(f"particles must be >= 1, got {self.particles}")
         for name in ("steps", "num_envs", "min_replay", "batch_size", "action_repeat",
                      "episode_length", "replay_size", "evals", "eval_episodes", "ensemble_size",
-                     "model_batch_size"):
+                     "model_batch_size", "tv_samples", "tv_mc_steps"):
             value = getattr(self, name)
             if value is not None and value <= 0:
                 raise SpecError(f"{name} must be a positive integer, got {value}")
@@ -114,6 +121,17 @@ class RunSpec:
         if self.model == "oracle" and self.backend not in (None, "generalized", "analytic"):
             raise SpecError(f"the oracle needs backend 'generalized' (its state is (q, qd)); "
                             f"got backend {self.backend!r}")
+        if self.tv_horizons:
+            if any(h < 0 for h in self.tv_horizons) or len(set(self.tv_horizons)) != len(
+                    self.tv_horizons):
+                raise SpecError(f"tv_horizons must be distinct horizons >= 0, got "
+                                f"{list(self.tv_horizons)}")
+            if self.tv_particles < 2:
+                raise SpecError(f"tv_particles must be >= 2 (a variance needs two), got "
+                                f"{self.tv_particles}")
+            if self.backend not in (None, "generalized", "analytic"):
+                raise SpecError(f"the target analysis rolls out the oracle, which needs backend "
+                                f"'generalized'; got backend {self.backend!r}")
         if self.expansion == "none" and self.horizon != 0:
             raise SpecError(f"expansion 'none' needs horizon 0, got {self.horizon}; "
                             "use critic, actor or retrace for H > 0")
@@ -148,9 +166,17 @@ class RunSpec:
         return cls(**data)
 
 
+# Fields added after the first results were written: left out of the run id while at their
+# default, so that adding a knob never changes the ids of runs already in a results directory.
+ID_OMITTED_AT_DEFAULT = ("tv_horizons", "tv_particles", "tv_samples", "tv_mc_steps")
+_DEFAULTS = RunSpec()
+
+
 def run_id(spec: RunSpec, seed: int) -> str:
     """A stable 12-hex-digit id of (resolved spec, seed)."""
-    payload = json.dumps({"spec": spec.to_dict(), "seed": seed}, sort_keys=True)
+    fields = {k: v for k, v in spec.to_dict().items()
+              if not (k in ID_OMITTED_AT_DEFAULT and getattr(spec, k) == getattr(_DEFAULTS, k))}
+    payload = json.dumps({"spec": fields, "seed": seed}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:12]
 
 

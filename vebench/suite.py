@@ -78,7 +78,9 @@ class SeedGroup:
         for each of P particles. It ignores that a simulator step costs more than a network
         pass and that AE also differentiates through the rollout; collection is not counted."""
         s = self.spec
-        return float(self.updates * s.batch_size * (1 + s.horizon * s.particles))
+        analysis = s.evals * s.tv_samples * s.tv_particles * (s.tv_mc_steps + sum(s.tv_horizons)) \
+            if s.tv_horizons else 0
+        return float(self.updates * s.batch_size * (1 + s.horizon * s.particles) + analysis)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,6 +103,41 @@ class Scale:
     @property
     def cost(self) -> float:
         return sum(g.cost * len(g.seeds) for g in self.groups)
+
+    def only(self, filters: dict[str, tuple[str, ...]]) -> "Scale":
+        """The groups whose spec matches every filter: field -> allowed values, compared as
+        text (``{"env": ("hopper",), "horizon": ("0", "5")}``). Raises `SuiteError` for an
+        unknown field or a filter that leaves no group."""
+        for key in filters:
+            if key not in _FIELD_TYPES:
+                raise SuiteError(f"--only: unknown field {key!r}; allowed: "
+                                 f"{', '.join(sorted(_FIELD_TYPES))}")
+        kept = tuple(g for g in self.groups
+                     if all(_text(getattr(g.spec, k)) in v for k, v in filters.items()))
+        if not kept:
+            shown = " ".join(f"{k}={','.join(v)}" for k, v in filters.items())
+            raise SuiteError(f"--only {shown}: no seed group of {self.suite}/{self.name} "
+                             "matches; see `vebench run ... --dry-run` for the groups")
+        return dataclasses.replace(self, groups=kept)
+
+
+def _text(value: Any) -> str:
+    """A spec value as a filter compares it: 0.99 -> '0.99', (32, 32) -> '32,32'."""
+    if isinstance(value, tuple):
+        return ",".join(map(str, value))
+    return str(value)
+
+
+def parse_only(items: list[str]) -> dict[str, tuple[str, ...]]:
+    """``["env=hopper", "horizon=0,5"]`` -> ``{"env": ("hopper",), "horizon": ("0", "5")}``."""
+    filters: dict[str, tuple[str, ...]] = {}
+    for item in items:
+        key, sep, values = item.partition("=")
+        if not sep or not key.strip() or not values.strip():
+            raise SuiteError(f"--only {item!r}; allowed: FIELD=VALUE[,VALUE...], e.g. "
+                             "env=inverted_pendulum or horizon=0,5")
+        filters[key.strip()] = tuple(v.strip() for v in values.split(","))
+    return filters
 
 
 @dataclasses.dataclass(frozen=True)
@@ -247,7 +284,11 @@ def shared_h0(spec: RunSpec) -> RunSpec:
 
 
 def _label(spec: RunSpec, varying: set[str]) -> str:
-    extra = "".join(f" {k}={getattr(spec, k)}" for k in sorted(varying - set(SHOWN)))
+    """'sac-ce-oracle H=5 P=1 on hopper' plus the other fields that vary in the suite, where
+    they are not at their default."""
+    default = RunSpec()
+    extra = "".join(f" {k}={getattr(spec, k)}" for k in sorted(varying - set(SHOWN))
+                    if getattr(default, k) is None or getattr(spec, k) != getattr(default, k))
     return f"{spec.method} H={spec.horizon} P={spec.particles} on {spec.env}{extra}"
 
 

@@ -33,6 +33,7 @@ from vebench.ensemble import Ensemble
 from vebench.envs import EnvState, make_env, Transition
 from vebench.envs.core import step_and_reset
 from vebench.spec import RunSpec
+from vebench.target_analysis import target_statistics
 
 PHASES = ("collect", "model_fit", "update")
 PHASE_METRIC = {"collect": "collect", "model_fit": "model", "update": "update"}
@@ -86,6 +87,7 @@ class Trainer:
             target_entropy=spec.target_entropy_scale * env.action_size,
             ddpg_noise=spec.ddpg_noise, retrace_lambda=spec.retrace_lambda, hidden=spec.hidden)
         self.agent = ActorCritic(config, env.obs_size, env.action_size, model)
+        self.tv_oracle = OracleDynamics(env) if spec.tv_horizons else None
         E = spec.num_envs
         self.prefill_iters = math.ceil(spec.min_replay / E)
         train_iters = max(math.ceil((spec.steps - self.prefill_iters * E) / E), 1)
@@ -228,12 +230,26 @@ class Trainer:
                                         jax.random.split(act_key, env.max_episode_steps))
         return total.mean()
 
+    def _target_variance(self, state: TrainState) -> dict[str, jax.Array]:
+        """`target_analysis.target_statistics` on `tv_samples` replay samples with the current
+        policy and target critic (the ones the critic's targets use), keys prefixed 'tv_'."""
+        spec, agent = self.spec, self.agent
+        sample_key, key = jax.random.split(jax.random.fold_in(state.key, 17))
+        batch = rb.sample(state.replay, sample_key, spec.tv_samples)
+        policy = state.agent.policy if agent.is_sac else state.agent.target_policy
+        alpha = jnp.exp(state.agent.log_alpha) if agent.is_sac else jnp.zeros(())
+        out = target_statistics(self.tv_oracle, agent.act_fn(policy, state.obs_norm),
+                                agent.q_fn(state.agent.target_critic, state.obs_norm), batch,
+                                alpha, spec.discount, spec.tv_horizons, spec.tv_particles,
+                                spec.tv_mc_steps, key)
+        return {f"tv_{k}": v for k, v in out.items()}
+
     # ----- compiled programs ------------------------------------------------------------------
     def _program(self, name: str) -> Callable:
         if name not in self._programs:
             E = self.spec.num_envs
             fn = {"init": self._init, "prefill": self._prefill, "interval": self._interval,
-                  "evaluate": self._evaluate,
+                  "evaluate": self._evaluate, "target_variance": self._target_variance,
                   # One collection iteration's phases on their own, for the phase split.
                   "collect": lambda s: self._collect(s, False),
                   "model_fit": lambda s: self._fit_model(s, self.spec.model_updates_per_step),
@@ -275,6 +291,7 @@ class Trainer:
         phase_s["prefill"] += time.perf_counter() - t0
         interval = compiled("interval", state)
         evaluate = compiled("evaluate", state)
+        analyse = compiled("target_variance", state) if self.tv_oracle is not None else None
         shares = None
         if self.spec.profile_phases:
             costs = {}
@@ -298,6 +315,12 @@ class Trainer:
             row["eval_return"] = np.asarray(eval_return)
             row["time_train_s"] = np.full(len(seeds), t1 - t0)
             row["time_eval_s"] = np.full(len(seeds), t2 - t1)
+            if analyse is not None:
+                tv = jax.block_until_ready(analyse(state))
+                row.update({k: np.asarray(v) for k, v in tv.items()})
+                row["time_tv_s"] = np.full(len(seeds), time.perf_counter() - t2)
+                phase_s["target_variance"] = phase_s.get("target_variance", 0.0) + \
+                    float(row["time_tv_s"][0])
             for phase, share in (shares or {}).items():
                 row[f"time_{PHASE_METRIC[phase]}_s"] = np.full(len(seeds), share * (t1 - t0))
                 phase_s[phase] = phase_s.get(phase, 0.0) + share * (t1 - t0)

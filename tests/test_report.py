@@ -1,0 +1,278 @@
+"""Reports on synthetic results: two small worlds written through the real store, one where every
+conclusion of the paper holds by construction and one where each is reversed. The claims
+table must find exactly that; the time table must show the wall times put in; every figure
+must exist with its panels and lines; an empty or partial directory must say what is missing.
+Nothing here trains."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from vebench import results
+from vebench.cli import app
+from vebench.experiment import run_rows, tidy_metrics
+from vebench.report import claims, data, figures, stats, timetable, write
+from vebench.spec import RunSpec, run_id
+from vebench.train import TrainResult
+
+SEEDS = (0, 1, 2, 3, 4)
+HORIZONS = (0, 1, 3, 5, 10)
+STEPS = np.array([1000, 2000, 3000, 4000])        # evaluation points
+PROV = {"git_commit": "abc123", "versions": '{"jax": "0.10.2"}', "device": "cpu:cpu",
+        "host_cpu": "x86_64"}
+
+
+def wall(spec: RunSpec) -> float:
+    """Synthetic wall time: 20 s compile + 80 s + 10 s per horizon step."""
+    return 100.0 + 10.0 * spec.horizon
+
+
+def add_group(out, spec: RunSpec, final_of_seed, diverged_seed=None, extra=None) -> None:
+    """Write one seed group through the store. Each run's learning curve rises linearly to its
+    final return; `extra` adds metrics: name -> value(seed, step index)."""
+    spec = spec.resolve()
+    finals = np.array([final_of_seed(s) for s in SEEDS])
+    ramp = (np.arange(1, len(STEPS) + 1) / len(STEPS))[:, None]
+    metrics = {"env_steps": np.repeat(STEPS[:, None], len(SEEDS), 1).astype(float),
+               "eval_return": ramp * finals[None], "diverged": np.zeros((len(STEPS), len(SEEDS))),
+               "critic_grad_mean": np.full((len(STEPS), len(SEEDS)), 0.1 * (1 + spec.horizon)),
+               "critic_grad_std": np.ones((len(STEPS), len(SEEDS))),
+               "actor_grad_mean": np.zeros((len(STEPS), len(SEEDS))),
+               "actor_grad_std": np.ones((len(STEPS), len(SEEDS)))}
+    if diverged_seed is not None:
+        metrics["diverged"][-1, SEEDS.index(diverged_seed)] = 1.0
+    for name, fn in (extra or {}).items():
+        metrics[name] = np.array([[fn(s, i) for s in SEEDS] for i in range(len(STEPS))], float)
+    result = TrainResult(list(SEEDS), metrics, compile_s=20.0, phase_s={"train": wall(spec) - 20})
+    rows = run_rows(spec, list(SEEDS), result, started="2026-12-14T00:00:00+00:00",
+                    wall_s=wall(spec), prov=PROV, tags={"suite": "synthetic", "scale": "test"})
+    tidy = tidy_metrics(result, [r["run_id"] for r in rows])
+    for row in rows:
+        results.write_run(out, row, tidy[tidy.run_id == row["run_id"]])
+
+
+def noise(seed: int) -> float:
+    return 4.0 * (seed - 2)   # +-8 around the mean: a tight but real spread over seeds
+
+
+def build_world(out, holds: bool) -> None:
+    """InvertedPendulum, SAC and DDPG, every method row, H in HORIZONS, particles, and the target
+    analysis. holds=True: the paper's conclusions by construction; False: each one reversed."""
+    env = "inverted_pendulum"
+
+    def ce(h):       # saturating (gains shrink) vs convex (gains grow)
+        return 500 + 400 * (1 - math.exp(-h / 2)) if holds else 200 + 6 * h * h
+
+    for agent in ("sac", "ddpg"):
+        add_group(out, RunSpec(env=env, agent=agent), lambda s: ce(0) + noise(s))
+        for h in HORIZONS[1:]:
+            base = ce(h)
+            spec = lambda **kw: RunSpec(env=env, agent=agent, horizon=h, **kw)  # noqa: E731
+            add_group(out, spec(expansion="critic", model="oracle"),
+                      lambda s: base + noise(s), diverged_seed=4 if h == 5 else None)
+            add_group(out, spec(expansion="critic", model="learned"),
+                      lambda s: base - (10 if holds else 200) + noise(s))
+            add_group(out, spec(expansion="retrace"),
+                      lambda s: base + (5 if holds else -400) + noise(s))
+            ae = 800 - 20 * h if holds else 300 + 40 * h    # degrades vs improves with H
+            add_group(out, spec(expansion="actor", model="oracle"), lambda s: ae + noise(s))
+            add_group(out, spec(expansion="actor", model="learned"),
+                      lambda s: ae - (5 if holds else 200) + noise(s))
+            if agent == "sac":
+                add_group(out, spec(expansion="critic", model="oracle", particles=30),
+                          lambda s: base + (3 if holds else 300) + noise(s))
+
+    def var(h):      # target variance grows with H (or shrinks), mean flat (or moving)
+        return 0.1 * (1 + h) if holds else 1.0 / (1 + h)
+
+    extra = {}
+    for h in HORIZONS:
+        extra[f"tv_target_var_h{h}"] = lambda s, i, h=h: var(h) * (1 + 0.05 * s)
+        extra[f"tv_target_mean_h{h}"] = lambda s, i, h=h: (50 + 0.1 * h if holds else
+                                                          50 + 10 * h) + 0.01 * s
+        extra[f"tv_wasserstein_h{h}"] = lambda s, i, h=h: 5.0 / (1 + h) + 0.01 * i
+    add_group(out, RunSpec(env=env, tv_horizons=HORIZONS, tv_particles=8, tv_samples=16,
+                           tv_mc_steps=30), lambda s: 700 + noise(s), extra=extra)
+
+
+@pytest.fixture(scope="module")
+def worlds(tmp_path_factory):
+    root = tmp_path_factory.mktemp("worlds")
+    build_world(root / "holds" / "store", holds=True)
+    build_world(root / "reversed", holds=False)
+    return {"holds": data.load(root / "holds"), "reversed": data.load(root / "reversed"),
+            "root": root}
+
+
+def verdicts(res) -> dict[int, str]:
+    table = claims.table(claims.all_cells(data.per_run(res), res.metrics))
+    return dict(zip(table.claim, table.verdict))
+
+
+def test_claims_find_the_papers_conclusions_where_they_hold(worlds):
+    assert verdicts(worlds["holds"]) == {i: "supported" for i in range(1, 8)}
+
+
+def test_claims_find_them_reversed_where_they_do_not(worlds):
+    assert verdicts(worlds["reversed"]) == {i: "contradicted" for i in range(1, 8)}
+
+
+def test_claim_cells_hold_the_hand_worked_statistics(worlds):
+    cells = claims.cells_table(claims.all_cells(data.per_run(worlds["holds"]),
+                                                worlds["holds"].metrics))
+    one = cells[(cells.claim == 1) & cells["where"].str.contains("SAC CE learned")].iloc[0]
+    # gain per step H 0->1 minus H 1->10 of 500 + 400 (1 - exp(-H/2)) (learned: -10 for H > 0;
+    # the seed noise is symmetric, so the IQMs are the noiseless values).
+    s0, s1, s10 = 500 - 0, 500 + 400 * (1 - math.exp(-0.5)) - 10, 500 + 400 * (1 - math.exp(-5)) - 10
+    assert one.estimate == pytest.approx((s1 - s0) / 1 - (s10 - s1) / 9)
+    two = cells[(cells.claim == 2) & cells["where"].str.contains("SAC CE oracle H=3")].iloc[0]
+    assert two.estimate == pytest.approx(10.0) and two.verdict == "supported"
+    assert "margin 90" in two.statistic                      # 10% of the best IQM, 900.0
+    four = cells[(cells.claim == 4) & cells["where"].str.contains("SAC AE oracle")].iloc[0]
+    assert four.estimate == pytest.approx((800 - 200) - (800 - 20))
+
+
+def test_not_enough_data_is_said_not_guessed(tmp_path):
+    add_group(tmp_path, RunSpec(env="inverted_pendulum"), lambda s: 900 + noise(s))
+    res = data.load(tmp_path)
+    assert set(verdicts(res).values()) == {"not enough data"}
+
+
+def test_statistics_against_hand_worked_numbers():
+    assert stats.iqm(np.array([1.0, 2, 3, 4, 100])) == 3.0       # trims one of five each side
+    assert stats.iqm(np.array([1.0, 2, 4])) == pytest.approx(7 / 3)  # < 4 values: the mean
+    est = stats.iqm_ci(np.array([10.0, 10.0, 10.0]))
+    assert (est.value, est.lo, est.hi) == (10.0, 10.0, 10.0)
+    assert not stats.iqm_ci(np.array([5.0])).has_interval
+    d = stats.iqm_difference(np.array([10.0, 11, 12]), np.array([1.0, 2, 3]))
+    assert d.value == 9.0 and 7.0 <= d.lo < 9.0 < d.hi <= 11.0
+    assert stats.area_under_curve(np.array([0, 10, 20]), np.array([0.0, 10, 10])) == 7.5
+
+
+def test_learning_curves_have_a_panel_per_method_and_a_line_per_horizon(worlds):
+    curves = data.metric_frame(worlds["holds"], "eval_return")
+    fig = figures.learning_curves(curves, "sac")
+    titles = [ax.get_title().split("\n")[0] for ax in fig.axes]
+    assert titles == ["SAC CE oracle", "SAC CE learned", "SAC Retrace", "SAC AE oracle",
+                      "SAC AE learned"]
+    labels = [line.get_label() for line in fig.axes[0].lines]
+    assert [lab for lab in labels if "(n=" in lab] == \
+        ["H=0 (n=5)", "H=1 (n=5)", "H=3 (n=5)", "H=5 (n=4)", "H=10 (n=5)"]
+    assert "H=5 diverged" in labels                    # the diverged run, drawn on its own
+    particles = figures.learning_curves(curves, "sac", many_particles=True)
+    assert [ax.get_title().split("\n")[0] for ax in particles.axes] == ["SAC CE oracle P=30"]
+    assert figures.learning_curves(curves, "ddpg", many_particles=True) is None
+
+
+def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
+    rep = write.build(worlds["holds"], "holds")
+    assert set(rep.figures) == {
+        "learning_curves_sac", "learning_curves_sac_particles", "learning_curves_ddpg",
+        "horizon_sac", "horizon_ddpg", "oracle_vs_learned", "gradients_sac_inverted_pendulum",
+        "gradients_ddpg_inverted_pendulum", "target_variance"}
+    assert rep.missing == ["discount_ablation: no setting run at two or more discounts "
+                           "(suite discount-ablation)"]
+    horizon = rep.figures["horizon_sac"][0]
+    assert len(horizon.axes) == 2                      # final return, AUC
+    legend = [t.get_text() for t in horizon.axes[0].get_legend().get_texts()]
+    assert legend == ["CE oracle", "CE learned", "Retrace", "AE oracle", "AE learned",
+                      "CE oracle P=30"]
+    tv = rep.figures["target_variance"][0]
+    assert [ax.get_title().split("\n")[0] for ax in tv.axes] == \
+        ["evaluation return", "Wasserstein distance", "target mean", "target variance"]
+    assert [ln.get_label() for ln in tv.axes[3].lines] == [f"H={h} (n=5)" for h in HORIZONS]
+    page = write.write(rep, tmp_path / "report")
+    files = {p.name for p in (tmp_path / "report").iterdir()}
+    assert {f"{name}.png" for name in rep.figures} <= files
+    assert {"claims.csv", "summary.csv", "time_table.csv", "provenance.csv", "report.md",
+            "index.html"} <= files
+    html = page.read_text()
+    assert html.count("data:image/png;base64,") == len(rep.figures) and "abc123" in html
+
+
+def test_discount_ablation_figure(tmp_path):
+    for d in (0.9, 0.99):
+        add_group(tmp_path, RunSpec(env="inverted_pendulum", discount=d), lambda s: 500 + noise(s))
+        add_group(tmp_path, RunSpec(env="inverted_pendulum", discount=d, expansion="critic",
+                                    model="oracle", horizon=5), lambda s: 600 + noise(s))
+    fig = figures.discount_ablation(data.per_run(data.load(tmp_path)))
+    assert len(fig.axes) == 1
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == \
+        ["discount=0.9", "discount=0.99"]
+
+
+def test_time_table_shows_the_measured_times_and_ratios(worlds):
+    table = timetable.with_paper(timetable.measured(data.per_run(worlds["holds"])))
+    row = table[(table.method == "SAC-CE (oracle)") & (table.horizon == 5)].iloc[0]
+    assert row.seconds == 130.0 and row.ratio_h0 == pytest.approx(130 / 80)   # compile excluded
+    assert (row.paper_minutes, row.paper_ratio_h0) == (12.0, 2.0)
+    h0 = table[(table.method == "SAC-AE (oracle)") & (table.horizon == 0)].iloc[0]
+    assert (h0.seconds, h0.ratio_h0, h0.paper_minutes) == (80.0, 1.0, 6.0)
+    assert math.isnan(table[(table.method == "SAC-CE (learned)")].paper_minutes.iloc[0])
+    text = timetable.markdown(table, compare_paper=True)
+    assert "| inverted_pendulum | SAC-CE (oracle) | 1m20s (x1.0) / paper 6m00s (x1.0) | " \
+           "1m30s (x1.1) / paper 8m00s (x1.3) |" in text
+    assert timetable.human(42) == "42s" and timetable.human(3 * 3600 + 20 * 60) == "3h20m"
+
+
+def test_report_cli_and_time_table_cli(worlds, tmp_path):
+    out = tmp_path / "rep"
+    result = CliRunner().invoke(app, ["report", str(worlds["root"] / "holds"), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert f"report: {out / 'index.html'}" in result.output
+    assert "claim 1: supported" in result.output
+    csv = tmp_path / "t.csv"
+    result = CliRunner().invoke(app, ["time-table", str(worlds["root"] / "holds"),
+                                      "--compare-paper", "--csv", str(csv)])
+    assert result.exit_code == 0, result.output
+    assert "paper 12m00s (x2.0)" in result.output
+    assert pd.read_csv(csv).seconds.max() == 180.0
+
+
+@pytest.mark.parametrize("command", ["report", "time-table"])
+def test_bad_results_dir_exits_2_and_writes_nothing(tmp_path, command):
+    out = tmp_path / "out"
+    extra = ["--out", str(out)] if command == "report" else ["--csv", str(out / "t.csv")]
+    result = CliRunner().invoke(app, [command, str(tmp_path / "nope"), *extra])
+    assert result.exit_code == 2
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and "does not exist; allowed: a directory" in lines[0]
+    assert not out.exists()
+
+
+def test_report_of_an_empty_or_partial_dir_says_what_is_missing(tmp_path):
+    (tmp_path / "empty").mkdir()
+    result = CliRunner().invoke(app, ["report", str(tmp_path / "empty"), "--out",
+                                      str(tmp_path / "r1")])
+    assert result.exit_code == 0, result.output
+    assert "holds no runs" in result.output and (tmp_path / "r1" / "index.html").is_file()
+    add_group(tmp_path / "partial", RunSpec(env="inverted_pendulum"), lambda s: 900 + noise(s))
+    rep = write.build(data.load(tmp_path / "partial"), "partial")
+    assert any(m.startswith("oracle_vs_learned:") for m in rep.missing)
+    assert any(m.startswith("target_variance:") for m in rep.missing)
+    assert "learning_curves_sac" not in rep.figures      # nothing beyond H = 0 to draw
+    write.write(rep, tmp_path / "r2")
+    assert "Missing" in (tmp_path / "r2" / "report.md").read_text()
+
+
+def test_a_run_in_two_stores_counts_once(tmp_path):
+    spec = RunSpec(env="inverted_pendulum").resolve()
+    for store in ("a", "b"):
+        add_group(tmp_path / store, spec, lambda s: 900 + noise(s))
+    res = data.load(tmp_path)
+    assert len(res.runs) == len(SEEDS) and res.runs.run_id.is_unique
+    assert set(res.runs.run_id) == {run_id(spec, s) for s in SEEDS}
+
+
+def test_run_ids_that_look_like_numbers_stay_text(tmp_path):
+    """'45800455e499' is a valid id (12 hex digits) and also a float literal."""
+    row = {"run_id": "45800455e499", "seed": 0, "status": "complete"}
+    metrics = pd.DataFrame({"run_id": [row["run_id"]], "env_step": [1], "metric": ["x"],
+                            "value": [1.0]})
+    results.write_run(tmp_path, row, metrics)
+    results.consolidate(tmp_path)
+    assert list(results.load_metrics(tmp_path).run_id) == ["45800455e499"]
+    assert list(results.read_table(tmp_path / "metrics.csv").run_id) == ["45800455e499"]

@@ -1,0 +1,155 @@
+"""Results for a report: every store under a directory, runs joined to their metrics.
+
+A *setting* is everything of a run's spec except the method (agent, expansion, model), the
+horizon, the particles and the seed: runs of one setting are comparable. Its label is the
+environment for the environment's most common setting in the report, and the environment plus
+the fields that differ from that one for any other (``inverted_pendulum (discount=0.9)``), so
+runs of different budgets or discounts are never averaged together.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from vebench import results
+from vebench.report.stats import area_under_curve
+from vebench.spec import RunSpec
+
+METHOD_FIELDS = ("agent", "expansion", "model", "particles", "horizon")
+SETTING_FIELDS = tuple(f.name for f in dataclasses.fields(RunSpec)
+                       if f.name not in METHOD_FIELDS + ("env", "profile_phases", "evals",
+                                                         "eval_episodes"))
+# Columns that exist only in runs of newer code; filled so that old stores load.
+OPTIONAL_COLUMNS = {"suite": "unknown", "scale": "unknown", "compile_s": np.nan,
+                    "env_steps": np.nan, "program_seeds": "", "error": ""}
+# The figure rows of the paper, in its order: (expansion, model, label).
+METHOD_ROWS = (("critic", "oracle", "CE oracle"), ("critic", "learned", "CE learned"),
+               ("retrace", "none", "Retrace"), ("actor", "oracle", "AE oracle"),
+               ("actor", "learned", "AE learned"))
+ROW_LABEL = {(e, m): label for e, m, label in METHOD_ROWS}
+
+
+@dataclasses.dataclass(frozen=True)
+class Results:
+    """runs: one row per run (the store's columns plus `setting`, `method_row`);
+    metrics: tidy (run_id, env_step, metric, value) rows of those runs; stores: where from."""
+
+    runs: pd.DataFrame
+    metrics: pd.DataFrame
+    stores: tuple[Path, ...]
+
+    @property
+    def empty(self) -> bool:
+        return self.runs.empty
+
+
+def find_stores(root: Path) -> list[Path]:
+    """`root` and every directory below it that holds a results store (a ``runs/`` folder);
+    runner scratch space (``.staging``) is skipped."""
+    root = Path(root)
+    found = [p.parent for p in sorted(root.glob("**/runs")) if p.is_dir()
+             and not any(part.startswith(".") for part in p.relative_to(root).parts)]
+    return found
+
+
+def method_label(row) -> str:
+    """'SAC', 'SAC CE oracle', 'DDPG Retrace', with ' P=30' for P > 1."""
+    base = row["agent"].upper()
+    if row["expansion"] != "none":
+        base += " " + ROW_LABEL[(row["expansion"], row["model"])]
+    return base + (f" P={row['particles']}" if row["particles"] > 1 else "")
+
+
+def _value(v) -> str:
+    """A spec value as a label shows it: 4.0 read back from a table is 4; lists as 0,2,5."""
+    if isinstance(v, float) and v.is_integer():
+        return str(int(v))
+    if isinstance(v, (list, tuple)):
+        return ",".join(map(str, v))
+    return str(v)
+
+
+def _setting_labels(runs: pd.DataFrame) -> pd.Series:
+    """Per run: the environment, and for runs not of the environment's most common setting
+    (most runs; the main grid, usually), the fields in which theirs differs from it."""
+    fields = [f for f in SETTING_FIELDS if f in runs]
+    labels = pd.Series(runs["env"].to_numpy(), index=runs.index, dtype=object)
+    for env, group in runs.groupby("env"):
+        keys = group[fields].map(str).agg("|".join, axis=1)
+        counts = keys.value_counts()
+        reference = group.loc[keys[keys == sorted(counts[counts == counts.max()].index)[0]]
+                              .index[0], fields]
+        for idx in group.index:
+            diff = [f for f in fields if str(group.at[idx, f]) != str(reference[f])]
+            if diff:
+                labels[idx] = f"{env} (" + ", ".join(f"{f}={_value(group.at[idx, f])}"
+                                                     for f in diff) + ")"
+    return labels
+
+
+def load(root: Path) -> Results:
+    """Every run (any status) and its metrics from the stores under `root`. A run found in two
+    stores (suites share runs) is kept once, from the first store in path order."""
+    stores = find_stores(root)
+    runs, metrics = [], []
+    for store in stores:
+        r = results.load_runs(store)
+        if not r.empty:
+            r = r.assign(store=str(store))
+            runs.append(r)
+            metrics.append(results.load_metrics(store))
+    if not runs:
+        return Results(pd.DataFrame(), pd.DataFrame(columns=list(results.METRIC_COLUMNS)),
+                       tuple(stores))
+    runs_df = pd.concat(runs, ignore_index=True).drop_duplicates("run_id").reset_index(drop=True)
+    for column, default in OPTIONAL_COLUMNS.items():
+        if column not in runs_df:
+            runs_df[column] = default
+    # Spec fields added after a run was written: that run had the field's default behaviour.
+    defaults = RunSpec().to_dict()
+    for field in SETTING_FIELDS:
+        missing = runs_df[field].isna() if field in runs_df else pd.Series(True, runs_df.index)
+        if missing.any():
+            column = runs_df[field].astype(object) if field in runs_df else \
+                pd.Series(None, runs_df.index, dtype=object)
+            column[missing] = [defaults[field]] * int(missing.sum())
+            runs_df[field] = column
+    runs_df["setting"] = _setting_labels(runs_df)
+    # The discount ablation compares settings that differ only in their discount.
+    others = [f for f in SETTING_FIELDS if f != "discount" and f in runs_df]
+    runs_df["setting_but_discount"] = runs_df[["env", *others]].map(str).agg("|".join, axis=1)
+    runs_df["method_label"] = runs_df.apply(method_label, axis=1)
+    metrics_df = pd.concat(metrics, ignore_index=True).drop_duplicates(
+        ["run_id", "env_step", "metric"])
+    metrics_df = metrics_df[metrics_df.run_id.isin(runs_df.run_id)].reset_index(drop=True)
+    return Results(runs_df, metrics_df, tuple(stores))
+
+
+def metric_frame(res: Results, metric: str) -> pd.DataFrame:
+    """One metric of every run joined to the run's identity: columns run_id, env_step, value,
+    setting, env, method_label, agent, expansion, model, particles, horizon, discount, seed,
+    status; sorted by run and step."""
+    m = res.metrics[res.metrics.metric == metric][["run_id", "env_step", "value"]]
+    keys = ["run_id", "setting", "env", "method_label", *METHOD_FIELDS, "discount", "seed",
+            "status"]
+    return m.merge(res.runs[keys], on="run_id").sort_values(["run_id", "env_step"]) \
+        .reset_index(drop=True)
+
+
+def per_run(res: Results) -> pd.DataFrame:
+    """One row per run that has evaluations: identity, status, final return (the last
+    evaluation) and AUC (the mean evaluation return over training, `area_under_curve`)."""
+    curves = metric_frame(res, "eval_return")
+    if curves.empty:
+        return pd.DataFrame(columns=["run_id", "setting", "final", "auc"])
+    summary = curves.groupby("run_id").apply(
+        lambda g: pd.Series({"final": g.value.iloc[-1],
+                             "auc": area_under_curve(g.env_step.to_numpy(), g.value.to_numpy())}),
+        include_groups=False).reset_index()
+    keys = ["run_id", "setting", "setting_but_discount", "env", "method_label", *METHOD_FIELDS,
+            "discount", "seed", "status", "wall_s", "compile_s", "device", "program_seeds", "started_at"]
+    return summary.merge(res.runs[keys], on="run_id")

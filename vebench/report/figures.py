@@ -1,0 +1,281 @@
+"""The report's figures, each a function of DataFrames that returns a matplotlib Figure (or
+None when the data hold nothing to draw). Nothing here writes files (see `write.py`).
+
+Curves are the mean and standard deviation over the seeds of a configuration whose runs did not
+diverge; each diverged run is drawn on its own as a dashed line ending in an x, labelled
+"diverged", so it is visible and never averaged in. Lines are labelled "H=5 (n=3)" and so on;
+horizons share one sequential colour scale (viridis) across a figure.
+"""
+
+from __future__ import annotations
+
+import textwrap
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from vebench.report import stats  # noqa: E402
+from vebench.report.data import METHOD_ROWS, ROW_LABEL  # noqa: E402
+
+PANEL = (3.4, 2.5)   # inches per panel
+GRADIENT_METRICS = ("critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std")
+TV_PANELS = (("eval_return", "evaluation return"), ("wasserstein", "Wasserstein distance"),
+             ("target_mean", "target mean"), ("target_var", "target variance"))
+
+
+def _grid(rows: int, cols: int, title: str):
+    fig, axes = plt.subplots(rows, cols, figsize=(PANEL[0] * cols, PANEL[1] * rows + 0.6),
+                             squeeze=False)
+    fig.suptitle(textwrap.fill(title, width=int(cols * PANEL[0] * 13)), fontsize=9)
+    return fig, axes
+
+
+def _decorate(ax, title_lines: list[str], xlabel: str, ylabel: str | None = None) -> None:
+    """Title (each line wrapped to the panel's width), axis labels, small ticks, and a legend,
+    or 'no runs' on a panel with nothing drawn (a method not run there)."""
+    ax.set_title("\n".join(textwrap.fill(line, 44) for line in title_lines), fontsize=7)
+    ax.set_xlabel(xlabel, fontsize=7)
+    if ylabel:
+        ax.set_ylabel(ylabel, fontsize=7)
+    ax.tick_params(which="both", labelsize=6)
+    if ax.lines:
+        ax.legend(fontsize=5)
+    else:
+        ax.text(0.5, 0.5, "no runs", ha="center", va="center", transform=ax.transAxes,
+                fontsize=8, color="grey")
+
+
+def _colours(horizons) -> dict[int, tuple]:
+    horizons = sorted(set(int(h) for h in horizons))
+    cmap = plt.get_cmap("viridis")
+    span = max(len(horizons) - 1, 1)
+    return {h: cmap(0.9 * i / span) for i, h in enumerate(horizons)}
+
+
+def _series(ax, frame: pd.DataFrame, label: str, colour) -> None:
+    """Mean +- std over the non-diverged runs of `frame` (run_id, env_step, value, status) and
+    each diverged run on its own."""
+    ok = frame[frame.status != "diverged"]
+    if not ok.empty:
+        g = ok.groupby("env_step").value
+        mean, std = g.mean(), g.std(ddof=0)
+        n = ok.run_id.nunique()
+        ax.plot(mean.index, mean.to_numpy(), color=colour, label=f"{label} (n={n})", lw=1.5)
+        ax.fill_between(mean.index, (mean - std).to_numpy(), (mean + std).to_numpy(),
+                        color=colour, alpha=0.2, lw=0)
+    for _, run in frame[frame.status == "diverged"].groupby("run_id"):
+        ax.plot(run.env_step, run.value, color=colour, ls="--", lw=0.8,
+                label=f"{label} diverged")
+        ax.plot(run.env_step.iloc[-1], run.value.iloc[-1], "x", color=colour)
+
+
+def _method_frames(curves: pd.DataFrame, setting: str, agent: str, exp: str, model: str,
+                   particles: int) -> dict[int, pd.DataFrame]:
+    """H -> the curves of that method in that setting; H = 0 from the method itself where it
+    has its own (AE with P > 1), else from the plain agent of the same P (the shared run)."""
+    c = curves[(curves.setting == setting) & (curves.agent == agent)
+               & (curves.particles == particles)]
+    own = c[(c.expansion == exp) & (c.model == model)]
+    frames = {int(h): g for h, g in own.groupby("horizon")}
+    if 0 not in frames:
+        plain = c[(c.expansion == "none") & (c.horizon == 0)]
+        if not plain.empty:
+            frames[0] = plain
+    return dict(sorted(frames.items()))
+
+
+def _rows(curves: pd.DataFrame, agent: str, many_particles: bool) -> list[tuple[str, str, int]]:
+    """(expansion, model, particles) rows present for `agent`, in the paper's order."""
+    c = curves[(curves.agent == agent) & (curves.expansion != "none")]
+    c = c[c.particles > 1] if many_particles else c[c.particles == 1]
+    present = set(zip(c.expansion, c.model, c.particles))
+    return [(e, m, p) for e, m, _ in METHOD_ROWS for p in sorted({p for *_, p in present})
+            if (e, m, p) in present]
+
+
+def _settings_with_rows(frame: pd.DataFrame, agent: str, many_particles: bool) -> list[str]:
+    """The settings in which `agent` has a method row (more than its plain H = 0 run)."""
+    return sorted(setting for setting, g in frame[frame.agent == agent].groupby("setting")
+                  if _rows(g, agent, many_particles))
+
+
+def learning_curves(curves: pd.DataFrame, agent: str, many_particles: bool = False):
+    """Evaluation return against real environment steps: one row per method (CE oracle, CE
+    learned, Retrace, AE oracle, AE learned; with P > 1 when `many_particles`), one column per
+    setting, one line per H. curves: `data.metric_frame(res, 'eval_return')`."""
+    rows = _rows(curves, agent, many_particles)
+    if not rows:
+        return None
+    settings = _settings_with_rows(curves, agent, many_particles)
+    colours = _colours(curves.horizon)
+    kind = "particles" if many_particles else "one particle"
+    fig, axes = _grid(len(rows), len(settings), f"{agent.upper()} learning curves ({kind}): "
+                      "mean and std over seeds")
+    for i, (exp, model, p) in enumerate(rows):
+        for j, setting in enumerate(settings):
+            ax = axes[i, j]
+            for h, frame in _method_frames(curves, setting, agent, exp, model, p).items():
+                _series(ax, frame, f"H={h}", colours[h])
+            _decorate(ax, [f"{agent.upper()} {ROW_LABEL[(exp, model)]}"
+                           + (f" P={p}" if p > 1 else ""), setting], "environment steps", "return")
+    fig.tight_layout()
+    return fig
+
+
+def _horizon_estimates(summary: pd.DataFrame, setting: str, agent: str, exp: str, model: str,
+                       p: int, score: str) -> pd.DataFrame:
+    frames = _method_frames(summary.assign(env_step=0), setting, agent, exp, model, p)
+    rows = [{"horizon": h, "estimate": stats.iqm_ci(f[score].to_numpy(float))}
+            for h, f in frames.items()]
+    return pd.DataFrame(rows)
+
+
+def _errorbar(ax, xs, estimates, label, **style) -> None:
+    values = np.array([e.value for e in estimates])
+    lo = np.array([e.value - e.lo if e.has_interval else 0.0 for e in estimates])
+    hi = np.array([e.hi - e.value if e.has_interval else 0.0 for e in estimates])
+    ax.errorbar(xs, values, yerr=[lo, hi], label=label, capsize=2, marker="o", ms=3, **style)
+
+
+def horizon_summary(summary: pd.DataFrame, agent: str):
+    """Final return (top row) and area under the learning curve (bottom row) against H: IQM
+    over seeds with its 95% bootstrap interval, one line per method, one column per setting.
+    summary: `data.per_run` rows."""
+    s = summary[summary.agent == agent]
+    rows = _rows(s, agent, False) + _rows(s, agent, True)
+    if not rows:
+        return None
+    settings = sorted(set(_settings_with_rows(s, agent, False))
+                      | set(_settings_with_rows(s, agent, True)))
+    fig, axes = _grid(2, len(settings), f"{agent.upper()}: return against horizon "
+                      "(IQM, 95% bootstrap CI over seeds)")
+    cmap = plt.get_cmap("tab10")
+    for i, (score, name) in enumerate((("final", "final return"),
+                                       ("auc", "mean return over training"))):
+        for j, setting in enumerate(settings):
+            ax = axes[i, j]
+            for k, (exp, model, p) in enumerate(rows):
+                est = _horizon_estimates(s, setting, agent, exp, model, p, score)
+                if est.empty or (est.horizon > 0).sum() == 0:
+                    continue
+                label = ROW_LABEL[(exp, model)] + (f" P={p}" if p > 1 else "")
+                _errorbar(ax, est.horizon, est.estimate, label, color=cmap(k % 10))
+            _decorate(ax, [setting], "horizon H", name)
+    fig.tight_layout()
+    return fig
+
+
+def oracle_vs_learned(summary: pd.DataFrame):
+    """IQM final return of the oracle minus the learned model at equal H, with its 95% bootstrap
+    interval, for CE and AE of each agent; one column per setting."""
+    lines = []
+    for (setting, agent, exp, p), g in summary[summary.expansion.isin(["critic", "actor"])
+                                               ].groupby(["setting", "agent", "expansion",
+                                                          "particles"]):
+        for h, gh in g.groupby("horizon"):
+            o, l_ = gh[gh.model == "oracle"].final, gh[gh.model == "learned"].final
+            if len(o) and len(l_):
+                lines.append({"setting": setting, "line": f"{agent.upper()} "
+                              f"{ROW_LABEL[(exp, 'oracle')].split()[0]}" + (f" P={p}" if p > 1
+                                                                             else ""),
+                              "horizon": h, "estimate": stats.iqm_difference(o, l_)})
+    if not lines:
+        return None
+    df = pd.DataFrame(lines)
+    settings = sorted(df.setting.unique())
+    fig, axes = _grid(1, len(settings), "oracle minus learned model, final return at equal H "
+                      "(IQM difference, 95% bootstrap CI)")
+    for j, setting in enumerate(settings):
+        ax = axes[0, j]
+        for k, (line, g) in enumerate(df[df.setting == setting].groupby("line")):
+            _errorbar(ax, g.horizon, g.estimate, line, color=plt.get_cmap("tab10")(k % 10))
+        _decorate(ax, [setting], "horizon H", "oracle - learned")
+        ax.axhline(0.0, color="grey", lw=0.8)
+    fig.tight_layout()
+    return fig
+
+
+def gradients(frames: dict[str, pd.DataFrame], setting: str, agent: str):
+    """Critic and actor gradient mean and std along training (rows), one column per method
+    row, one line per H. frames: metric name -> `data.metric_frame` of that metric."""
+    base = frames[GRADIENT_METRICS[0]]
+    base = base[(base.setting == setting) & (base.agent == agent)]
+    rows = _rows(base, agent, False) + _rows(base, agent, True)
+    if not rows:
+        return None
+    colours = _colours(base.horizon)
+    fig, axes = _grid(len(GRADIENT_METRICS), len(rows), f"{agent.upper()} gradient statistics "
+                      f"on {setting}: mean and std over seeds")
+    for i, metric in enumerate(GRADIENT_METRICS):
+        for j, (exp, model, p) in enumerate(rows):
+            ax = axes[i, j]
+            for h, frame in _method_frames(frames[metric], setting, agent, exp, model, p).items():
+                _series(ax, frame, f"H={h}", colours[h])
+            _decorate(ax, [f"{ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else "")],
+                      "environment steps", metric.replace("_", " "))
+    fig.tight_layout()
+    return fig
+
+
+def target_variance(tv: pd.DataFrame, returns: pd.DataFrame):
+    """The appendix figure: per checkpoint, evaluation return, Wasserstein distance between the
+    H-step target particles and Monte-Carlo returns, target mean and target variance, one line
+    per H; one row per setting. tv: rows of `tv_*` metrics with columns kind, h (see
+    `claims.TV_METRIC`) plus `data.metric_frame` columns; returns: `metric_frame` of
+    eval_return for the same runs."""
+    if tv.empty:
+        return None
+    settings = sorted(tv.setting.unique())
+    colours = _colours(tv.h)
+    fig, axes = _grid(len(settings), len(TV_PANELS), "target variance along SAC training "
+                      "(oracle rollouts; mean and std over seeds)")
+    for i, setting in enumerate(settings):
+        for j, (kind, name) in enumerate(TV_PANELS):
+            ax = axes[i, j]
+            if kind == "eval_return":
+                r = returns[returns.run_id.isin(tv[tv.setting == setting].run_id)]
+                _series(ax, r, "SAC", "black")
+            else:
+                g = tv[(tv.setting == setting) & (tv.kind == kind)]
+                for h, frame in g.groupby("h"):
+                    _series(ax, frame, f"H={h}", colours[h])
+                if kind != "target_mean" and len(ax.lines):
+                    ax.set_yscale("log")
+            _decorate(ax, [name, setting], "environment steps")
+    fig.tight_layout()
+    return fig
+
+
+def discount_ablation(summary: pd.DataFrame):
+    """Final return (IQM, 95% CI) against H, one line per discount, one panel per setting and
+    method, for settings that were run at several discounts."""
+    panels = []
+    for key, g in summary.groupby("setting_but_discount"):
+        if g.discount.nunique() < 2:
+            continue
+        for exp, model, p in _rows(g, "sac", False) + _rows(g, "ddpg", False):
+            for agent in sorted(g.agent.unique()):
+                if ((g.agent == agent) & (g.expansion == exp) & (g.model == model)).any():
+                    panels.append((g, agent, exp, model, p))
+    if not panels:
+        return None
+    fig, axes = _grid(1, len(panels), "discount ablation: final return against H "
+                      "(IQM, 95% bootstrap CI)")
+    for j, (g, agent, exp, model, p) in enumerate(panels):
+        ax = axes[0, j]
+        discounts = sorted(g.discount.unique())
+        cmap = plt.get_cmap("plasma")
+        for k, d in enumerate(discounts):
+            gd = g[g.discount == d]
+            est = _horizon_estimates(gd.assign(setting="_"), "_", agent, exp, model, p, "final")
+            if not est.empty:
+                _errorbar(ax, est.horizon, est.estimate, f"discount={d}",
+                          color=cmap(0.85 * k / max(len(discounts) - 1, 1)))
+        _decorate(ax, [f"{agent.upper()} {ROW_LABEL[(exp, model)]}", g.env.iloc[0]], "horizon H",
+                  "final return")
+    fig.tight_layout()
+    return fig

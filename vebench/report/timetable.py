@@ -1,0 +1,128 @@
+"""The computation-time table: measured training time per configuration, in human units, with
+each cell's ratio to H = 0, and optionally the paper's A100 figures beside it.
+
+A cell is the median, over the programs that trained the configuration, of the program's wall
+time minus its compile time (compilation depends on the state of the compilation cache, not on
+the method). Seeds of a group train as one vmapped program, so a cell is the time of one program
+of `seeds_per_program` seeds; the paper's figures are per training run.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import numpy as np
+import pandas as pd
+
+# The paper's rows: its table reports SAC with oracle dynamics (and model-free Retrace).
+PAPER_METHOD = {("sac", "critic", "oracle"): "SAC-CE", ("sac", "actor", "oracle"): "SAC-AE",
+                ("sac", "none", "none"): "SAC-CE",   # H = 0: the paper's rows share one plain SAC
+                ("sac", "retrace", "none"): "Retrace"}
+PAPER_ENV = {"inverted_pendulum": "InvertedPendulum", "hopper": "Hopper+Walker2d",
+             "walker2d": "Hopper+Walker2d", "halfcheetah": "HalfCheetah"}
+SHORT = {"critic": "CE", "actor": "AE", "retrace": "Retrace"}
+
+
+def human(seconds: float) -> str:
+    """42s, 12m05s, 3h20m; '-' for NaN."""
+    if not np.isfinite(seconds):
+        return "-"
+    s = int(round(seconds))
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s // 3600}h{(s % 3600) // 60:02d}m"
+
+
+def paper_times() -> pd.DataFrame:
+    """The paper's table, long: env_group, method, horizon, minutes (NaN: not reported)."""
+    path = resources.files("vebench") / "data" / "paper_compute_times.csv"
+    with path.open() as f:
+        wide = pd.read_csv(f, comment="#")
+    long = wide.melt(id_vars=["env_group", "method"], var_name="horizon", value_name="minutes")
+    long["horizon"] = long.horizon.str[1:].astype(int)
+    return long
+
+
+def _row_name(agent: str, expansion: str, model: str, particles: int) -> str:
+    if expansion == "none":
+        return agent.upper() + (f" P={particles}" if particles > 1 else "")
+    name = f"{agent.upper()}-{SHORT[expansion]}" + (f" ({model})" if model != "none" else "")
+    return name + (f" P={particles}" if particles > 1 else "")
+
+
+def measured(summary: pd.DataFrame) -> pd.DataFrame:
+    """Long table: setting, env, method, agent, expansion, model, particles, horizon, seconds,
+    ratio_h0, programs, seeds_per_program, device. summary: `data.per_run` rows (runs with
+    evaluations; failed runs have none and are not timed)."""
+    s = summary.assign(train_s=summary.wall_s - summary.compile_s.fillna(0.0))
+    config = ["setting", "env", "agent", "expansion", "model", "particles", "horizon"]
+    programs = s.drop_duplicates(config + ["started_at", "program_seeds"])
+    cells = programs.groupby(config).agg(
+        seconds=("train_s", "median"), programs=("train_s", "size"),
+        seeds_per_program=("program_seeds", lambda p: int(np.median([len(x.split(","))
+                                                                   for x in p]))),
+        device=("device", lambda d: ",".join(sorted(set(d))))).reset_index()
+    plain = cells[cells.expansion == "none"].set_index(["setting", "agent", "particles"]).seconds
+    rows = []
+    for _, c in cells.iterrows():
+        h0 = plain.get((c.setting, c.agent, c.particles), np.nan)
+        targets = [(c.expansion, c.model)] if c.expansion != "none" else \
+            [(e, m) for e, m in {(r.expansion, r.model) for r in cells.itertuples()
+                                 if r.setting == c.setting and r.agent == c.agent
+                                 and r.particles == c.particles and r.expansion != "none"}]
+        targets = targets or [("none", "none")]  # no expanded run beside it: its own row
+        for exp, model in targets:   # the plain H = 0 run is the H = 0 cell of every row
+            rows.append({**c.to_dict(), "expansion": exp, "model": model,
+                         "method": _row_name(c.agent, exp, model, c.particles),
+                         "ratio_h0": c.seconds / h0 if np.isfinite(h0) else np.nan})
+    if not rows:
+        return pd.DataFrame(columns=config + ["method", "seconds", "ratio_h0"])
+    return pd.DataFrame(rows).sort_values(["setting", "method", "horizon"]).reset_index(drop=True)
+
+
+def with_paper(table: pd.DataFrame) -> pd.DataFrame:
+    """`measured` rows plus paper_minutes and paper_ratio_h0 where the paper has the cell."""
+    paper = paper_times()
+    h0 = paper[paper.horizon == 0].set_index(["env_group", "method"]).minutes
+    paper = paper.assign(paper_ratio_h0=[m / h0[(g, k)] for g, k, m in
+                                         zip(paper.env_group, paper.method, paper.minutes)])
+    keys = pd.DataFrame({"env_group": table.env.map(PAPER_ENV),
+                         "paper_method": [PAPER_METHOD.get((a, e, m)) if p == 1 else None
+                                          for a, e, m, p in zip(table.agent, table.expansion,
+                                                                table.model, table.particles)]})
+    merged = pd.concat([table, keys], axis=1).merge(
+        paper.rename(columns={"method": "paper_method", "minutes": "paper_minutes"}),
+        on=["env_group", "paper_method", "horizon"], how="left")
+    return merged.drop(columns=["env_group"])
+
+
+def markdown(table: pd.DataFrame, compare_paper: bool) -> str:
+    """One row per (setting, method), one column per H: 'time (xratio)', and with the paper
+    'time (xratio) | paper time (xratio)'; then the device and seeds per program."""
+    if table.empty:
+        return "no timed runs in the results"
+    horizons = sorted(table.horizon.unique())
+    header = ["setting", "method", *[f"H={h}" for h in horizons], "device", "seeds/program"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for (setting, method), g in table.groupby(["setting", "method"], sort=True):
+        cells = []
+        for h in horizons:
+            c = g[g.horizon == h]
+            if c.empty:
+                cells.append("")
+                continue
+            c = c.iloc[0]
+            text = f"{human(c.seconds)} (x{c.ratio_h0:.1f})" if np.isfinite(c.ratio_h0) \
+                else human(c.seconds)
+            if compare_paper and np.isfinite(c.get("paper_minutes", np.nan)):
+                text += f" / paper {human(60 * c.paper_minutes)} (x{c.paper_ratio_h0:.1f})"
+            cells.append(text)
+        lines.append("| " + " | ".join([setting, method, *cells, g.device.iloc[0],
+                                          str(int(g.seeds_per_program.iloc[0]))]) + " |")
+    note = ("\ntimes: training wall time per program, compilation excluded; (xr): ratio to the "
+            "plain agent at H=0 in the same setting")
+    if compare_paper:
+        note += "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
+    return "\n".join(lines) + note

@@ -1,0 +1,206 @@
+"""Build a report from results (pure) and write it (the one place in `vebench.report` that
+writes files).
+
+OUT/index.html      one self-contained page: every figure (embedded), every table, provenance
+OUT/report.md       the same tables in Markdown, the figures linked
+OUT/*.png           the figures
+OUT/*.csv           the tables (numbers unrounded)
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import html
+import io
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from vebench import results
+from vebench.report import claims, data, figures, stats, timetable
+
+
+@dataclasses.dataclass
+class Report:
+    figures: dict[str, tuple[object, str]]          # name -> (Figure, caption)
+    tables: dict[str, tuple[pd.DataFrame, str]]     # name -> (table, caption)
+    missing: list[str]                              # what could not be drawn, and why
+    source: str
+
+
+def summary_table(per_run: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
+    """One row per configuration: runs by status, IQM final return and AUC with 95% CIs."""
+    rows = []
+    config = ["setting", "method_label", "agent", "expansion", "model", "particles", "horizon"]
+    for key, g in runs.groupby(config):
+        scored = per_run[per_run.run_id.isin(g.run_id)]
+        final, auc = (stats.iqm_ci(scored[c].to_numpy(float)) for c in ("final", "auc"))
+        rows.append({**dict(zip(config, key)), "runs": len(g),
+                     "diverged": int((g.status == "diverged").sum()),
+                     "failed": int((g.status == "failed").sum()),
+                     "seeds": ",".join(map(str, sorted(g.seed))),
+                     "final_iqm": final.value, "final_ci_low": final.lo,
+                     "final_ci_high": final.hi, "auc_iqm": auc.value, "auc_ci_low": auc.lo,
+                     "auc_ci_high": auc.hi})
+    return pd.DataFrame(rows)
+
+
+def provenance_table(runs: pd.DataFrame) -> pd.DataFrame:
+    """Runs grouped by where and how they were made: store, suite, scale, commit, versions,
+    device; with their seeds, statuses and time span."""
+    keys = ["store", "suite", "scale", "git_commit", "versions", "device"]
+    rows = []
+    for key, g in runs.fillna({"suite": "", "scale": ""}).groupby(keys):
+        rows.append({**dict(zip(keys, key)), "runs": len(g),
+                     "seeds": ",".join(map(str, sorted(set(g.seed)))),
+                     "status": ", ".join(f"{n} {s}" for s, n in g.status.value_counts().items()),
+                     "first_started": g.started_at.min(), "last_finished": g.finished_at.max()})
+    return pd.DataFrame(rows)
+
+
+def _figure_reasons(res: data.Results) -> dict[str, str]:
+    return {
+        "learning_curves": "no runs with evaluation returns",
+        "horizon": "no method run at a horizon H > 0",
+        "oracle_vs_learned": "no configuration run with both the oracle and the learned model "
+                             "at equal H",
+        "gradients": "no gradient statistics recorded",
+        "target_variance": "no target-variance results (tv_* metrics; suite target-variance)",
+        "discount_ablation": "no setting run at two or more discounts (suite "
+                             "discount-ablation)",
+    }
+
+
+def build(res: data.Results, source: str) -> Report:
+    """Every figure and table of the report of `res` (nothing is written)."""
+    rep = Report({}, {}, [], source)
+    if res.empty:
+        rep.missing.append(f"{source} holds no runs: run `vebench run SUITE --scale SCALE --out "
+                           f"{source}` first")
+        return rep
+    reasons = _figure_reasons(res)
+    per_run = data.per_run(res)
+    curves = data.metric_frame(res, "eval_return")
+
+    def add(name: str, fig, caption: str, reason: str) -> None:
+        if fig is None:
+            rep.missing.append(f"{name}: {reason}")
+        else:
+            rep.figures[name] = (fig, caption)
+
+    for agent in sorted(res.runs.agent.unique()):
+        add(f"learning_curves_{agent}", figures.learning_curves(curves, agent),
+            f"{agent.upper()} learning curves by method and horizon", reasons["horizon"])
+        if (res.runs[res.runs.agent == agent].particles > 1).any():
+            add(f"learning_curves_{agent}_particles",
+                figures.learning_curves(curves, agent, many_particles=True),
+                f"{agent.upper()} learning curves with P > 1 particles", reasons["horizon"])
+        add(f"horizon_{agent}", figures.horizon_summary(per_run, agent),
+            f"{agent.upper()}: final return and mean return over training against H "
+            "(IQM, 95% bootstrap CI)", reasons["horizon"])
+    add("oracle_vs_learned", figures.oracle_vs_learned(per_run),
+        "oracle minus learned model at equal H", reasons["oracle_vs_learned"])
+    grads = {m: data.metric_frame(res, m) for m in figures.GRADIENT_METRICS}
+    drawn = False
+    for setting in sorted(res.runs.setting.unique()):
+        for agent in sorted(res.runs.agent.unique()):
+            fig = figures.gradients(grads, setting, agent)
+            if fig is not None:
+                drawn = True
+                safe = "".join(ch if ch.isalnum() else "_" for ch in setting).strip("_")
+                rep.figures[f"gradients_{agent}_{safe}"] = (
+                    fig, f"{agent.upper()} critic and actor gradient statistics on {setting}")
+    if not drawn:
+        rep.missing.append(f"gradients: {reasons['gradients']}")
+    tv = res.metrics[res.metrics.metric.str.match(claims.TV_METRIC.pattern)]
+    if not tv.empty:
+        parsed = tv.metric.str.extract(claims.TV_METRIC.pattern)
+        tv = tv.assign(kind=parsed[0], h=parsed[1].astype(int)).merge(
+            res.runs[["run_id", "setting", "status"]], on="run_id")
+    add("target_variance", figures.target_variance(tv, curves) if not tv.empty else None,
+        "targets along training: return, Wasserstein distance to Monte-Carlo returns, target "
+        "mean and variance by H", reasons["target_variance"])
+    add("discount_ablation", figures.discount_ablation(per_run),
+        "discount ablation: final return against H by discount", reasons["discount_ablation"])
+
+    cells = claims.all_cells(per_run, res.metrics)
+    rep.tables["claims"] = (claims.table(cells), "the paper's conclusions, tested on these "
+                            f"results (score: final return; margin {claims.MARGIN:.0%} of the "
+                            "setting's return scale; see vebench/report/claims.py)")
+    rep.tables["claims_cells"] = (claims.cells_table(cells), "every comparison behind the "
+                                  "claims table")
+    rep.tables["summary"] = (summary_table(per_run, res.runs), "per configuration: IQM and 95% "
+                             "bootstrap CI over seeds of the final return and of the mean "
+                             "return over training (AUC)")
+    times = timetable.with_paper(timetable.measured(per_run))
+    rep.tables["time_table"] = (times, timetable.markdown(times, compare_paper=True))
+    rep.tables["provenance"] = (provenance_table(res.runs), "where every run comes from")
+    failed = res.runs[res.runs.status == "failed"]
+    for _, row in failed.iterrows():
+        first = str(row.get("error", "")).splitlines()[0] if row.get("error") else "?"
+        rep.missing.append(f"run {row.run_id} ({row.method_label} H={row.horizon} seed "
+                           f"{row.seed}) failed: {first}")
+    return rep
+
+
+def _markdown(df: pd.DataFrame) -> str:
+    if df.empty:
+        return "(empty)"
+    shown = df.copy()
+    for c in shown.columns:
+        if shown[c].dtype.kind == "f":
+            shown[c] = shown[c].map(lambda v: "" if not np.isfinite(v) else f"{v:.4g}")
+    cols = list(shown.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for row in shown.astype(str).itertuples(index=False):
+        lines.append("| " + " | ".join(v.replace("|", "/").replace("\n", " ") for v in row)
+                     + " |")
+    return "\n".join(lines)
+
+
+def _png(fig) -> bytes:
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=110)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def write(rep: Report, out: Path) -> Path:
+    """Write `rep` into `out` (files of an earlier report there are replaced); returns the
+    path of index.html."""
+    out = Path(out)
+    pngs = {name: _png(fig) for name, (fig, _) in rep.figures.items()}
+    md = [f"# vebench report", f"results: `{rep.source}`", ""]
+    body = [f"<h1>vebench report</h1><p>results: <code>{html.escape(rep.source)}</code></p>"]
+    if rep.missing:
+        md += ["## Missing", *[f"- {m}" for m in rep.missing], ""]
+        body.append("<h2>Missing</h2><ul>" + "".join(f"<li>{html.escape(m)}</li>"
+                                                     for m in rep.missing) + "</ul>")
+    order = ["claims", "summary", "time_table", "claims_cells", "provenance"]
+    for name in [n for n in order if n in rep.tables]:
+        df, caption = rep.tables[name]
+        results.atomic_write(out / f"{name}.csv", df.to_csv(index=False))
+        text = caption if name == "time_table" else ""
+        if name == "time_table":
+            md += [f"## {name}", caption, ""]
+            body.append(f"<h2>{name}</h2><pre>{html.escape(caption)}</pre>")
+            continue
+        md += [f"## {name}", caption, "", _markdown(df), ""]
+        body.append(f"<h2>{name}</h2><p>{html.escape(caption + text)}</p>"
+                    + df.to_html(index=False, na_rep="", float_format=lambda v: f"{v:.4g}"))
+    for name, (_, caption) in rep.figures.items():
+        results.atomic_write(out / f"{name}.png", pngs[name])
+        md += [f"## {name}", caption, "", f"![{name}]({name}.png)", ""]
+        encoded = base64.b64encode(pngs[name]).decode()
+        body.append(f"<h2>{name}</h2><p>{html.escape(caption)}</p>"
+                    f'<img alt="{name}" src="data:image/png;base64,{encoded}">')
+    results.atomic_write(out / "report.md", "\n".join(md) + "\n")
+    page = ("<!doctype html><html><head><meta charset='utf-8'><title>vebench report</title>"
+            "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;"
+            "font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
+            "</style></head><body>" + "".join(body) + "</body></html>")
+    results.atomic_write(out / "index.html", page)
+    return out / "index.html"
