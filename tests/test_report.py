@@ -41,7 +41,12 @@ def add_group(out, spec: RunSpec, final_of_seed, diverged_seed=None, extra=None)
                "critic_grad_mean": np.full((len(STEPS), len(SEEDS)), 0.1 * (1 + spec.horizon)),
                "critic_grad_std": np.ones((len(STEPS), len(SEEDS))),
                "actor_grad_mean": np.zeros((len(STEPS), len(SEEDS))),
-               "actor_grad_std": np.ones((len(STEPS), len(SEEDS)))}
+               "actor_grad_std": np.ones((len(STEPS), len(SEEDS))),
+               # the learned model's error shrinks along training; NaN without one (as recorded)
+               "model_error": (np.full((len(STEPS), len(SEEDS)), np.nan) if spec.model != "learned"
+                               else np.linspace(1.0, 0.1, len(STEPS))[:, None].repeat(len(SEEDS), 1)),
+               "model_error_h": (np.full((len(STEPS), len(SEEDS)), np.nan) if spec.model != "learned"
+                                 else np.full((len(STEPS), len(SEEDS)), 0.5 * (1 + spec.horizon)))}
     if diverged_seed is not None:
         metrics["diverged"][-1, SEEDS.index(diverged_seed)] = 1.0
     for name, fn in (extra or {}).items():
@@ -172,7 +177,7 @@ def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
     assert set(rep.figures) == {
         "learning_curves_sac", "learning_curves_sac_particles", "learning_curves_ddpg",
         "horizon_sac", "horizon_ddpg", "oracle_vs_learned", "gradients_sac_inverted_pendulum",
-        "gradients_ddpg_inverted_pendulum", "target_variance"}
+        "gradients_ddpg_inverted_pendulum", "target_variance", "model_error"}
     assert rep.missing == ["discount_ablation: no setting run at two or more discounts "
                            "(suite discount-ablation)"]
     horizon = rep.figures["horizon_sac"][0]
@@ -184,6 +189,10 @@ def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
     assert [ax.get_title().split("\n")[0] for ax in tv.axes] == \
         ["evaluation return", "Wasserstein distance", "target mean", "target variance"]
     assert [ln.get_label() for ln in tv.axes[3].lines] == [f"H={h} (n=5)" for h in HORIZONS]
+    errors = rep.figures["model_error"][0]
+    assert len(errors.axes) == 2 * 4             # 2 errors x (SAC, DDPG) x (CE, AE) learned
+    assert [ln.get_label() for ln in errors.axes[0].lines] == \
+        [f"H={h} (n=5)" for h in HORIZONS[1:]]
     page = write.write(rep, tmp_path / "report")
     files = {p.name for p in (tmp_path / "report").iterdir()}
     assert {f"{name}.png" for name in rep.figures} <= files

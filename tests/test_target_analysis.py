@@ -93,3 +93,17 @@ def test_a_run_records_the_statistics_at_every_evaluation():
     # The policy is stochastic: five sampled steps spread the targets more than one action.
     assert (result.metrics["tv_target_var_h5"] > result.metrics["tv_target_var_h0"]).all()
     assert result.phase_s["target_variance"] > 0
+
+
+def test_chunked_particles_equal_vmapped_ones():
+    """Rolling particles out a few at a time (bounded memory) changes nothing but memory."""
+    from vebench.expansion import critic_expansion_particles
+
+    act = lambda obs, key: (jax.random.normal(key, (obs.shape[0], 1)), jnp.zeros(obs.shape[0]))  # noqa
+    q = lambda obs, action: action[:, 0]  # noqa
+    args = (ConstantRewardModel(reward_is_action=True), None, act, q, batch(5), 0.0, 0.9, 3, 8,
+            jax.random.PRNGKey(2))
+    whole = critic_expansion_particles(*args)
+    chunked = critic_expansion_particles(*args, chunk=3)     # 3 + 3 + 2
+    assert whole.shape == chunked.shape == (8, 5)
+    np.testing.assert_allclose(np.asarray(chunked), np.asarray(whole), rtol=1e-6)

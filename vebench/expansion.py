@@ -113,12 +113,12 @@ def soft_expansion_from(roll: Rollout, first_reward: jax.Array | None, first_dis
 
 def critic_expansion_particles(model, model_params, act: ActFn, q_target: QFn | None, batch,
                                alpha, gamma: float, horizon: int, particles: int, key,
-                               sequential: bool = False) -> jax.Array:
+                               chunk: int | None = None) -> jax.Array:
     """`particles` samples of the CE target for Q(s, a): r + gamma (Q^H(s', a') -
     alpha log pi(a'|s')), each from its own H-step rollout from the real successor s'. `batch`
     is a Transition [B]; returns [P, B]. With `q_target` None nothing is bootstrapped after
-    step H (a soft Monte-Carlo return of H steps). `sequential` computes the particles one
-    after another (`lax.map`: memory of one particle) instead of vmapped."""
+    step H (a soft Monte-Carlo return of H steps). `chunk` computes the particles `chunk` at a
+    time (`lax.map` over vmapped chunks: memory of chunk x B rollouts) instead of all at once."""
     alive = ~batch.terminated
     first_discount = gamma * alive
 
@@ -130,7 +130,9 @@ def critic_expansion_particles(model, model_params, act: ActFn, q_target: QFn | 
         return soft_expansion_from(roll, batch.reward, first_discount, alpha, gamma, q_last)
 
     keys = jax.random.split(key, particles)
-    return jax.lax.map(one, keys) if sequential else jax.vmap(one)(keys)
+    if chunk is None or chunk >= particles:
+        return jax.vmap(one)(keys)
+    return jax.lax.map(one, keys, batch_size=chunk)
 
 
 def critic_expansion_target(model, model_params, act: ActFn, q_target: QFn, batch, alpha,

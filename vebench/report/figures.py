@@ -23,6 +23,8 @@ from vebench.report.data import METHOD_ROWS, ROW_LABEL  # noqa: E402
 
 PANEL = (3.4, 2.5)   # inches per panel
 GRADIENT_METRICS = ("critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std")
+MODEL_METRICS = (("model_error", "one-step error (held out)"),
+                 ("model_error_h", "H-step error vs the oracle"))
 TV_PANELS = (("eval_return", "evaluation return"), ("wasserstein", "Wasserstein distance"),
              ("target_mean", "target mean"), ("target_var", "target variance"))
 
@@ -217,6 +219,35 @@ def gradients(frames: dict[str, pd.DataFrame], setting: str, agent: str):
                 _series(ax, frame, f"H={h}", colours[h])
             _decorate(ax, [f"{ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else "")],
                       "environment steps", metric.replace("_", " "))
+    fig.tight_layout()
+    return fig
+
+
+def model_errors(frames: dict[str, pd.DataFrame]):
+    """How wrong the learned model is along training: its held-out one-step error and its
+    H-step open-loop error against the oracle (rows), one column per setting and learned-model
+    method, one line per H. frames: metric name -> `data.metric_frame` of that metric."""
+    base = frames["model_error"]
+    base = base[(base.model == "learned") & base.value.notna()]
+    columns = sorted({(s, a, e, p) for s, a, e, p in zip(base.setting, base.agent, base.expansion,
+                                                         base.particles)})
+    if not columns:
+        return None
+    colours = _colours(base.horizon)
+    fig, axes = _grid(len(MODEL_METRICS), len(columns), "learned model error along training "
+                      "(mean squared error of the next observation; mean and std over seeds)")
+    for i, (metric, name) in enumerate(MODEL_METRICS):
+        f = frames[metric]
+        for j, (setting, agent, exp, p) in enumerate(columns):
+            ax = axes[i, j]
+            g = f[(f.setting == setting) & (f.agent == agent) & (f.expansion == exp)
+                  & (f.model == "learned") & (f.particles == p) & f.value.notna()]
+            for h, frame in g.groupby("horizon"):
+                _series(ax, frame, f"H={h}", colours[h])
+            if ax.lines:
+                ax.set_yscale("log")
+            _decorate(ax, [f"{agent.upper()} {ROW_LABEL[(exp, 'learned')]}"
+                           + (f" P={p}" if p > 1 else ""), setting], "environment steps", name)
     fig.tight_layout()
     return fig
 

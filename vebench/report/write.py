@@ -68,6 +68,8 @@ def _figure_reasons(res: data.Results) -> dict[str, str]:
         "oracle_vs_learned": "no configuration run with both the oracle and the learned model "
                              "at equal H",
         "gradients": "no gradient statistics recorded",
+        "model_error": "no run with the learned model (suites model-accuracy, "
+                       "diminishing-horizon)",
         "target_variance": "no target-variance results (tv_* metrics; suite target-variance)",
         "discount_ablation": "no setting run at two or more discounts (suite "
                              "discount-ablation)",
@@ -115,6 +117,9 @@ def build(res: data.Results, source: str) -> Report:
                     fig, f"{agent.upper()} critic and actor gradient statistics on {setting}")
     if not drawn:
         rep.missing.append(f"gradients: {reasons['gradients']}")
+    errors = {m: data.metric_frame(res, m) for m, _ in figures.MODEL_METRICS}
+    add("model_error", figures.model_errors(errors), "how wrong the learned model is: one-step "
+        "and H-step prediction error along training, by H", reasons["model_error"])
     tv = res.metrics[res.metrics.metric.str.match(claims.TV_METRIC.pattern)]
     if not tv.empty:
         parsed = tv.metric.str.extract(claims.TV_METRIC.pattern)
