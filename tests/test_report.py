@@ -285,3 +285,13 @@ def test_run_ids_that_look_like_numbers_stay_text(tmp_path):
     results.consolidate(tmp_path)
     assert list(results.load_metrics(tmp_path).run_id) == ["45800455e499"]
     assert list(results.read_table(tmp_path / "metrics.csv").run_id) == ["45800455e499"]
+
+
+def test_written_files_are_readable_by_others_as_the_umask_allows(tmp_path):
+    """Atomic writes go through mkstemp (mode 0600); the file in place has the usual mode."""
+    import os
+    import stat
+
+    results.atomic_write(tmp_path / "a.csv", "x\n")
+    mode = stat.S_IMODE(os.stat(tmp_path / "a.csv").st_mode)
+    assert mode == 0o666 & ~results._UMASK and mode & stat.S_IRUSR

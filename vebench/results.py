@@ -28,6 +28,8 @@ RUN_COLUMNS_FIRST = ("run_id", "seed", "method", "env", "agent", "expansion", "m
                      "particles", "status", "final_return")
 METRIC_COLUMNS = ("run_id", "env_step", "metric", "value")
 PACKAGES = ("jax", "jaxlib", "brax", "flax", "optax")
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 def atomic_write(path: Path, content: str | bytes) -> None:
@@ -41,6 +43,7 @@ def atomic_write(path: Path, content: str | bytes) -> None:
             f.write(content)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o666 & ~_UMASK)   # mkstemp makes files private (0600); a result is not
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
