@@ -295,3 +295,16 @@ def test_written_files_are_readable_by_others_as_the_umask_allows(tmp_path):
     results.atomic_write(tmp_path / "a.csv", "x\n")
     mode = stat.S_IMODE(os.stat(tmp_path / "a.csv").st_mode)
     assert mode == 0o666 & ~results._UMASK and mode & stat.S_IRUSR
+
+
+def test_a_claim_sums_up_its_cells():
+    def cells(*verdicts):
+        return [claims.Cell(7, "w", "s", stats.Estimate(0.0, 0.0, 0.0, 2), v) for v in verdicts]
+
+    assert claims.summarise([]) == "not enough data"
+    assert claims.summarise(cells("supported", "supported")) == "supported"
+    assert claims.summarise(cells("supported", "inconclusive")) == "inconclusive"  # not half
+    assert claims.summarise(cells("supported", "supported", "inconclusive")) == "supported"
+    assert claims.summarise(cells("supported", "contradicted", "supported")) == "mixed"
+    assert claims.summarise(cells("contradicted", "contradicted", "inconclusive")) == \
+        "contradicted"

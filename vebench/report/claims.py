@@ -9,9 +9,9 @@ its cells. The score of a run is its final evaluation return (`SCORE`). Comparis
 
 Cell verdicts: 'supported' / 'contradicted' when the interval lies on one side of the claim's
 threshold, 'inconclusive' when it straddles it, and cells without two seeds in every
-configuration they need are not cells (counted as 'not enough data'). A claim is 'supported'
-when at least half its cells support it and none contradicts it, 'contradicted' when at least
-half contradict it and none supports it, 'mixed' when some cells do each, otherwise
+configuration they need are not cells. A claim is 'supported' when more than half its cells
+support it and none contradicts it (so claim 7, two cells, needs both), 'contradicted' when more
+than half contradict it and none supports it, 'mixed' when some cells do each, otherwise
 'inconclusive'; 'not enough data' when it has no cell.
 """
 
@@ -227,9 +227,9 @@ def summarise(cells: list[Cell]) -> str:
         return "not enough data"
     if n["supported"] and n["contradicted"]:
         return "mixed"
-    if n["supported"] * 2 >= len(cells) and not n["contradicted"]:
+    if n["supported"] * 2 > len(cells) and not n["contradicted"]:
         return "supported"
-    if n["contradicted"] * 2 >= len(cells) and not n["supported"]:
+    if n["contradicted"] * 2 > len(cells) and not n["supported"]:
         return "contradicted"
     return "inconclusive"
 
