@@ -212,8 +212,7 @@ def time_table_cli(
     csv = csv if csv is not None else _default_report_dir(results_dir) / "time_table.csv"
     if csv.is_dir():
         fail(f"--csv {str(csv)!r} is a directory; allowed: a file path")
-    from vebench import results
-    from vebench.report import data, timetable
+    from vebench.report import data, timetable, write
 
     res = data.load(results_dir)
     table = timetable.measured(data.per_run(res)) if not res.empty else None
@@ -224,5 +223,5 @@ def time_table_cli(
     if compare_paper:
         table = timetable.with_paper(table)
     typer.echo(timetable.markdown(table, compare_paper))
-    results.atomic_write(csv, table.to_csv(index=False))
+    write.write_table(table, csv)
     typer.echo(f"csv: {csv}")

@@ -98,31 +98,40 @@ def with_paper(table: pd.DataFrame) -> pd.DataFrame:
     return merged.drop(columns=["env_group"])
 
 
-def markdown(table: pd.DataFrame, compare_paper: bool) -> str:
-    """One row per (setting, method), one column per H: 'time (xratio)', and with the paper
-    'time (xratio) | paper time (xratio)'; then the device and seeds per program."""
-    if table.empty:
-        return "no timed runs in the results"
+NOTE = ("times: training wall time per program, compilation excluded; (xr): ratio to the plain "
+        "agent at H=0 in the same setting")
+PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
+
+
+def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
+    """The table as the paper shows it: one row per (setting, method), one column per H with
+    'time (xratio)' (and ' / paper time (xratio)'), then the device and seeds per program."""
     horizons = sorted(table.horizon.unique())
-    header = ["setting", "method", *[f"H={h}" for h in horizons], "device", "seeds/program"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    rows = []
     for (setting, method), g in table.groupby(["setting", "method"], sort=True):
-        cells = []
+        row = {"setting": setting, "method": method}
         for h in horizons:
             c = g[g.horizon == h]
             if c.empty:
-                cells.append("")
+                row[f"H={h}"] = ""
                 continue
             c = c.iloc[0]
             text = f"{human(c.seconds)} (x{c.ratio_h0:.1f})" if np.isfinite(c.ratio_h0) \
                 else human(c.seconds)
             if compare_paper and np.isfinite(c.get("paper_minutes", np.nan)):
                 text += f" / paper {human(60 * c.paper_minutes)} (x{c.paper_ratio_h0:.1f})"
-            cells.append(text)
-        lines.append("| " + " | ".join([setting, method, *cells, g.device.iloc[0],
-                                          str(int(g.seeds_per_program.iloc[0]))]) + " |")
-    note = ("\ntimes: training wall time per program, compilation excluded; (xr): ratio to the "
-            "plain agent at H=0 in the same setting")
-    if compare_paper:
-        note += "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
-    return "\n".join(lines) + note
+            row[f"H={h}"] = text
+        row["device"] = g.device.iloc[0]
+        row["seeds/program"] = str(int(g.seeds_per_program.iloc[0]))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def markdown(table: pd.DataFrame, compare_paper: bool) -> str:
+    """`wide` as a Markdown table, with a note on what the cells are."""
+    if table.empty:
+        return "no timed runs in the results"
+    w = wide(table, compare_paper)
+    lines = ["| " + " | ".join(w.columns) + " |", "|" + "---|" * len(w.columns)]
+    lines += ["| " + " | ".join(row) + " |" for row in w.astype(str).itertuples(index=False)]
+    return "\n".join(lines) + "\n" + NOTE + (PAPER_NOTE if compare_paper else "")

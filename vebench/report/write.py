@@ -26,7 +26,7 @@ from vebench.report import claims, data, figures, stats, timetable
 @dataclasses.dataclass
 class Report:
     figures: dict[str, tuple[object, str]]          # name -> (Figure, caption)
-    tables: dict[str, tuple[pd.DataFrame, str]]     # name -> (table, caption)
+    tables: dict[str, tuple[pd.DataFrame, str]]     # name -> (table as written to CSV, caption)
     missing: list[str]                              # what could not be drawn, and why
     source: str
 
@@ -141,7 +141,7 @@ def build(res: data.Results, source: str) -> Report:
                              "bootstrap CI over seeds of the final return and of the mean "
                              "return over training (AUC)")
     times = timetable.with_paper(timetable.measured(per_run))
-    rep.tables["time_table"] = (times, timetable.markdown(times, compare_paper=True))
+    rep.tables["time_table"] = (times, timetable.NOTE + timetable.PAPER_NOTE)
     rep.tables["provenance"] = (provenance_table(res.runs), "where every run comes from")
     failed = res.runs[res.runs.status == "failed"]
     for _, row in failed.iterrows():
@@ -173,12 +173,17 @@ def _png(fig) -> bytes:
     return buffer.getvalue()
 
 
+def write_table(table: pd.DataFrame, path: Path) -> None:
+    """One table as CSV (`vebench time-table --csv`)."""
+    results.atomic_write(Path(path), table.to_csv(index=False))
+
+
 def write(rep: Report, out: Path) -> Path:
     """Write `rep` into `out` (files of an earlier report there are replaced); returns the
     path of index.html."""
     out = Path(out)
     pngs = {name: _png(fig) for name, (fig, _) in rep.figures.items()}
-    md = [f"# vebench report", f"results: `{rep.source}`", ""]
+    md = ["# vebench report", f"results: `{rep.source}`", ""]
     body = [f"<h1>vebench report</h1><p>results: <code>{html.escape(rep.source)}</code></p>"]
     if rep.missing:
         md += ["## Missing", *[f"- {m}" for m in rep.missing], ""]
@@ -187,15 +192,12 @@ def write(rep: Report, out: Path) -> Path:
     order = ["claims", "summary", "time_table", "claims_cells", "provenance"]
     for name in [n for n in order if n in rep.tables]:
         df, caption = rep.tables[name]
-        results.atomic_write(out / f"{name}.csv", df.to_csv(index=False))
-        text = caption if name == "time_table" else ""
-        if name == "time_table":
-            md += [f"## {name}", caption, ""]
-            body.append(f"<h2>{name}</h2><pre>{html.escape(caption)}</pre>")
-            continue
-        md += [f"## {name}", caption, "", _markdown(df), ""]
-        body.append(f"<h2>{name}</h2><p>{html.escape(caption + text)}</p>"
-                    + df.to_html(index=False, na_rep="", float_format=lambda v: f"{v:.4g}"))
+        write_table(df, out / f"{name}.csv")
+        shown = timetable.wide(df, compare_paper=True) if name == "time_table" and not df.empty \
+            else df     # the time table is shown as the paper's (H columns), kept long in CSV
+        md += [f"## {name}", caption, "", _markdown(shown), ""]
+        body.append(f"<h2>{name}</h2><p>{html.escape(caption)}</p>"
+                    + shown.to_html(index=False, na_rep="", float_format=lambda v: f"{v:.4g}"))
     for name, (_, caption) in rep.figures.items():
         results.atomic_write(out / f"{name}.png", pngs[name])
         md += [f"## {name}", caption, "", f"![{name}]({name}.png)", ""]
