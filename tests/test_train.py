@@ -40,7 +40,9 @@ def test_phase_split_sums_to_interval_time():
     m = res.metrics
     total = m["time_collect_s"] + m["time_model_s"] + m["time_update_s"]
     np.testing.assert_allclose(total, m["time_train_s"], rtol=1e-6)
-    assert np.all(m["time_update_s"] > m["time_collect_s"])  # 1 update per step costs more
+    # Every phase got a share (which is larger is a timing, and a loaded CPU can flip it: that
+    # comparison belongs to `make bench`, not to a test).
+    assert all(np.all(m[f"time_{p}_s"] > 0) for p in ("collect", "model", "update"))
     assert set(res.phase_s) >= {"prefill", "train", "evaluate", "collect", "model_fit", "update"}
 
 
