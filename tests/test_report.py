@@ -112,22 +112,28 @@ def worlds(tmp_path_factory):
             "root": root}
 
 
-def verdicts(res) -> dict[int, str]:
+def verdicts(res) -> dict[tuple[int, str], str]:
     table = claims.table(claims.all_cells(data.per_run(res), res.metrics))
-    return dict(zip(table.claim, table.verdict))
+    return dict(zip(zip(table.claim, table.score), table.verdict))
+
+
+ROWS = [(i, score) for i in range(1, 7) for score in claims.SCORES.values()] + \
+    [(7, claims.TARGET_SCORE)]
 
 
 def test_claims_find_the_papers_conclusions_where_they_hold(worlds):
-    assert verdicts(worlds["holds"]) == {i: "supported" for i in range(1, 8)}
+    # The synthetic curves rise linearly to their final return, so both scores agree.
+    assert verdicts(worlds["holds"]) == {row: "supported" for row in ROWS}
 
 
 def test_claims_find_them_reversed_where_they_do_not(worlds):
-    assert verdicts(worlds["reversed"]) == {i: "contradicted" for i in range(1, 8)}
+    assert verdicts(worlds["reversed"]) == {row: "contradicted" for row in ROWS}
 
 
 def test_claim_cells_hold_the_hand_worked_statistics(worlds):
     cells = claims.cells_table(claims.all_cells(data.per_run(worlds["holds"]),
                                                 worlds["holds"].metrics))
+    cells = cells[cells.score.isin(["final return", claims.TARGET_SCORE])]
     one = cells[(cells.claim == 1) & cells["where"].str.contains("SAC CE learned")].iloc[0]
     # gain per step H 0->1 minus H 1->10 of 500 + 400 (1 - exp(-H/2)) (learned: -10 for H > 0;
     # the seed noise is symmetric, so the IQMs are the noiseless values).
@@ -138,6 +144,11 @@ def test_claim_cells_hold_the_hand_worked_statistics(worlds):
     assert "margin 90" in two.statistic                      # 10% of the best IQM, 900.0
     four = cells[(cells.claim == 4) & cells["where"].str.contains("SAC AE oracle")].iloc[0]
     assert four.estimate == pytest.approx((800 - 200) - (800 - 20))
+    # On the AUC score: a curve rising linearly from f/4 to f has mean (f/4 + f) / 2 = 5f/8.
+    auc = claims.cells_table(claims.all_cells(data.per_run(worlds["holds"]),
+                                              worlds["holds"].metrics))
+    four_auc = auc[(auc.claim == 4) & (auc.score == "mean return over training")].iloc[0]
+    assert four_auc.estimate == pytest.approx(5 / 8 * ((800 - 200) - (800 - 20)))
 
 
 def test_not_enough_data_is_said_not_guessed(tmp_path):
@@ -232,7 +243,8 @@ def test_report_cli_and_time_table_cli(worlds, tmp_path):
     result = CliRunner().invoke(app, ["report", str(worlds["root"] / "holds"), "--out", str(out)])
     assert result.exit_code == 0, result.output
     assert f"report: {out / 'index.html'}" in result.output
-    assert "claim 1: supported" in result.output
+    assert "claim 1 (final return): supported" in result.output
+    assert "claim 1 (mean return over training): supported" in result.output
     csv = tmp_path / "t.csv"
     result = CliRunner().invoke(app, ["time-table", str(worlds["root"] / "holds"),
                                       "--compare-paper", "--csv", str(csv)])

@@ -196,7 +196,7 @@ def report_cli(
     claims = rep.tables.get("claims")
     if claims is not None:
         for row in claims[0].itertuples():
-            typer.echo(f"claim {row.claim}: {row.verdict} ({row.cells})")
+            typer.echo(f"claim {row.claim} ({row.score}): {row.verdict} ({row.cells})")
     typer.echo(f"report: {page}")
 
 

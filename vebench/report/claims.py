@@ -2,7 +2,9 @@
 
 Every claim is tested in *cells* (an environment setting and a method), each cell gives a
 statistic with a 95% bootstrap interval over seeds and a verdict, and a claim's verdict sums up
-its cells. The score of a run is its final evaluation return (`SCORE`). Comparisons that ask
+its cells. Claims 1-6 are tested twice, on two scores of a run (`SCORES`): its final evaluation
+return, and its mean return over training (the area under its learning curve, which is where
+faster learning shows when every method ends near the maximum). Comparisons that ask
 "on par" or "marginal" use a margin of `MARGIN` times the setting's return scale (the largest
 |IQM| of any configuration in that setting), so that they mean the same on InvertedPendulum
 (returns up to 1000) and on HalfCheetah.
@@ -26,7 +28,8 @@ import pandas as pd
 from vebench.report import stats
 from vebench.report.data import ROW_LABEL
 
-SCORE = "final"
+SCORES = {"final": "final return", "auc": "mean return over training"}
+TARGET_SCORE = "target statistics"   # claim 7's cells: no return score
 MARGIN = 0.1
 CONFIG = ["setting", "agent", "expansion", "model", "particles", "horizon"]
 
@@ -48,15 +51,16 @@ class Cell:
     statistic: str
     estimate: stats.Estimate
     verdict: str
+    score: str = TARGET_SCORE   # a name in SCORES' values, for claims 1-6
 
 
-def _scores(runs: pd.DataFrame) -> dict[tuple, np.ndarray]:
+def _scores(runs: pd.DataFrame, score: str) -> dict[tuple, np.ndarray]:
     """config tuple -> the scores of its runs (NaN scores dropped later)."""
-    return {key: g[SCORE].to_numpy(float) for key, g in runs.groupby(CONFIG)}
+    return {key: g[score].to_numpy(float) for key, g in runs.groupby(CONFIG)}
 
 
-def _scale(runs: pd.DataFrame) -> dict[str, float]:
-    iqms = runs.groupby(CONFIG)[SCORE].apply(lambda s: float(stats.iqm(s.dropna())) if
+def _scale(runs: pd.DataFrame, score: str) -> dict[str, float]:
+    iqms = runs.groupby(CONFIG)[score].apply(lambda s: float(stats.iqm(s.dropna())) if
                                              s.notna().any() else 0.0)
     return {setting: max(float(np.abs(v).max()), 1e-8)
             for setting, v in iqms.groupby(level="setting")}
@@ -204,17 +208,20 @@ def variance_cells(metrics: pd.DataFrame, runs: pd.DataFrame) -> list[Cell]:
 
 
 def all_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
-    """Every cell of every claim. runs: `data.per_run` rows; metrics: tidy metric rows."""
+    """Every cell of every claim, claims 1-6 for each score. runs: `data.per_run` rows;
+    metrics: tidy metric rows."""
     cells: list[Cell] = []
     if not runs.empty:
-        scores, scale = _scores(runs), _scale(runs)
-        cells += diminishing_cells(scores, "sac", 1)
-        cells += oracle_cells(scores, scale)
-        cells += retrace_cells(scores, scale)
-        cells += degradation_cells({k: v for k, v in scores.items() if k[3] != "learned"},
-                                   "sac", 4)
-        cells += diminishing_cells(scores, "ddpg", 5) + degradation_cells(scores, "ddpg", 5)
-        cells += particle_cells(scores, scale)
+        for score, name in SCORES.items():
+            scores, scale = _scores(runs, score), _scale(runs, score)
+            mine = diminishing_cells(scores, "sac", 1)
+            mine += oracle_cells(scores, scale)
+            mine += retrace_cells(scores, scale)
+            mine += degradation_cells({k: v for k, v in scores.items() if k[3] != "learned"},
+                                      "sac", 4)
+            mine += diminishing_cells(scores, "ddpg", 5) + degradation_cells(scores, "ddpg", 5)
+            mine += particle_cells(scores, scale)
+            cells += [dataclasses.replace(c, score=name) for c in mine]
     cells += variance_cells(metrics, runs if not runs.empty else
                             pd.DataFrame(columns=["run_id", "setting"]))
     return cells
@@ -235,31 +242,35 @@ def summarise(cells: list[Cell]) -> str:
 
 
 def table(cells: list[Cell]) -> pd.DataFrame:
-    """One row per claim: claim, verdict, cells (supported / contradicted / inconclusive of
-    n), and the evidence: the strongest cell's statistic, estimate and 95% interval."""
+    """One row per claim and score: claim, statement, score, verdict, cells (supported /
+    contradicted / inconclusive of n), and the evidence: a cell of the verdict's kind, with its
+    statistic, estimate and 95% interval."""
     rows = []
     for number, text in CLAIMS.items():
-        mine = [c for c in cells if c.claim == number]
-        verdict = summarise(mine)
-        counts = ", ".join(f"{sum(c.verdict == v for c in mine)} {v}"
-                           for v in ("supported", "contradicted", "inconclusive"))
-        if mine:
-            shown = next((c for c in mine if c.verdict == verdict), mine[0])
-            evidence = f"{shown.where}: {shown.statistic} = {shown.estimate.text(3)}"
-        else:
-            evidence = ("the results hold no comparison this claim needs with two seeds on "
-                        "each side")
-        rows.append({"claim": number, "statement": text, "verdict": verdict,
-                     "cells": f"{counts} (of {len(mine)})" if mine else "0",
-                     "evidence": evidence})
+        for score in ([TARGET_SCORE] if number == 7 else list(SCORES.values())):
+            mine = [c for c in cells if c.claim == number and c.score == score]
+            verdict = summarise(mine)
+            counts = ", ".join(f"{sum(c.verdict == v for c in mine)} {v}"
+                               for v in ("supported", "contradicted", "inconclusive"))
+            if mine:
+                shown = next((c for c in mine if c.verdict == verdict), mine[0])
+                evidence = f"{shown.where}: {shown.statistic} = {shown.estimate.text(3)}"
+            else:
+                evidence = ("the results hold no comparison this claim needs with two seeds "
+                            "on each side")
+            rows.append({"claim": number, "statement": text, "score": score,
+                         "verdict": verdict,
+                         "cells": f"{counts} (of {len(mine)})" if mine else "0",
+                         "evidence": evidence})
     return pd.DataFrame(rows)
 
 
 def cells_table(cells: list[Cell]) -> pd.DataFrame:
     """Every cell: claim, where, statistic, estimate, CI, seeds, verdict."""
-    return pd.DataFrame([{"claim": c.claim, "where": c.where, "statistic": c.statistic,
+    return pd.DataFrame([{"claim": c.claim, "score": c.score, "where": c.where,
+                          "statistic": c.statistic,
                           "estimate": c.estimate.value, "ci_low": c.estimate.lo,
                           "ci_high": c.estimate.hi, "min_seeds": c.estimate.n,
                           "verdict": c.verdict} for c in cells],
-                        columns=["claim", "where", "statistic", "estimate", "ci_low", "ci_high",
-                                 "min_seeds", "verdict"])
+                        columns=["claim", "score", "where", "statistic", "estimate", "ci_low",
+                                 "ci_high", "min_seeds", "verdict"])

@@ -133,8 +133,9 @@ def build(res: data.Results, source: str) -> Report:
 
     cells = claims.all_cells(per_run, res.metrics)
     rep.tables["claims"] = (claims.table(cells), "the paper's conclusions, tested on these "
-                            f"results (score: final return; margin {claims.MARGIN:.0%} of the "
-                            "setting's return scale; see vebench/report/claims.py)")
+                            "results, on the final return and on the mean return over training "
+                            f"(margin {claims.MARGIN:.0%} of the setting's return scale; 95% "
+                            "bootstrap intervals over seeds; see vebench/report/claims.py)")
     rep.tables["claims_cells"] = (claims.cells_table(cells), "every comparison behind the "
                                   "claims table")
     rep.tables["summary"] = (summary_table(per_run, res.runs), "per configuration: IQM and 95% "
