@@ -320,3 +320,12 @@ def test_a_claim_sums_up_its_cells():
     assert claims.summarise(cells("supported", "contradicted", "supported")) == "mixed"
     assert claims.summarise(cells("contradicted", "contradicted", "inconclusive")) == \
         "contradicted"
+
+
+def test_report_out_must_not_be_a_file(tmp_path):
+    add_group(tmp_path / "res", RunSpec(env="inverted_pendulum"), lambda s: 900 + noise(s))
+    out = tmp_path / "taken"
+    out.write_text("mine")
+    result = CliRunner().invoke(app, ["report", str(tmp_path / "res"), "--out", str(out)])
+    assert result.exit_code == 2 and "is a file; allowed: a directory" in result.output
+    assert out.read_text() == "mine"
