@@ -98,7 +98,8 @@ def copy_run(src: Path, dst: Path, run_id: str) -> None:
 
 
 def read_table(path: Path) -> pd.DataFrame:
-    """A consolidated table (runs.csv or metrics.csv) with its run ids as text."""
+    """A CSV table of the store (a run's metrics, runs.csv, metrics.csv) with its run ids as
+    text: read as numbers, an id like '45800455e499' would become a float."""
     return pd.read_csv(path, dtype={"run_id": str})
 
 
@@ -115,8 +116,7 @@ def load_runs(out: Path) -> pd.DataFrame:
 def load_metrics(out: Path) -> pd.DataFrame:
     """Tidy metric rows of every completed run (rows of runs without a runs row are ignored)."""
     done = completed_run_ids(out)
-    # Ids are text: read as numbers, an id like '45800455e499' would become a float.
-    frames = [pd.read_csv(p, dtype={"run_id": str}) for p in sorted((Path(out) / "metrics").glob("*.csv"))
+    frames = [read_table(p) for p in sorted((Path(out) / "metrics").glob("*.csv"))
               if p.stem in done]
     if not frames:
         return pd.DataFrame(columns=list(METRIC_COLUMNS))

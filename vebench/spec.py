@@ -118,7 +118,8 @@ class RunSpec:
         if not model_based and self.model != "none":
             raise SpecError(f"expansion {self.expansion!r} uses no model, got model "
                             f"{self.model!r}; allowed: none")
-        if self.model == "oracle" and self.backend not in (None, "generalized", "analytic"):
+        oracle_backend = self.backend in (None, "generalized", "analytic")
+        if self.model == "oracle" and not oracle_backend:
             raise SpecError(f"the oracle needs backend 'generalized' (its state is (q, qd)); "
                             f"got backend {self.backend!r}")
         if self.tv_horizons:
@@ -129,7 +130,7 @@ class RunSpec:
             if self.tv_particles < 2:
                 raise SpecError(f"tv_particles must be >= 2 (a variance needs two), got "
                                 f"{self.tv_particles}")
-            if self.backend not in (None, "generalized", "analytic"):
+            if not oracle_backend:
                 raise SpecError(f"the target analysis rolls out the oracle, which needs backend "
                                 f"'generalized'; got backend {self.backend!r}")
         if self.expansion == "none" and self.horizon != 0:
@@ -169,13 +170,13 @@ class RunSpec:
 # Fields added after the first results were written: left out of the run id while at their
 # default, so that adding a knob never changes the ids of runs already in a results directory.
 ID_OMITTED_AT_DEFAULT = ("tv_horizons", "tv_particles", "tv_samples", "tv_mc_steps")
-_DEFAULTS = RunSpec()
+DEFAULT_SPEC = RunSpec()   # every field at its default (partial: env fields are None)
 
 
 def run_id(spec: RunSpec, seed: int) -> str:
     """A stable 12-hex-digit id of (resolved spec, seed)."""
     fields = {k: v for k, v in spec.to_dict().items()
-              if not (k in ID_OMITTED_AT_DEFAULT and getattr(spec, k) == getattr(_DEFAULTS, k))}
+              if not (k in ID_OMITTED_AT_DEFAULT and getattr(spec, k) == getattr(DEFAULT_SPEC, k))}
     payload = json.dumps({"spec": fields, "seed": seed}, sort_keys=True)
     return hashlib.sha256(payload.encode()).hexdigest()[:12]
 

@@ -42,7 +42,7 @@ from pathlib import Path
 from typing import Any
 
 from vebench.envs import ENV_NAMES
-from vebench.spec import AGENTS, EXPANSIONS, MODELS, RunSpec, SpecError, run_id
+from vebench.spec import AGENTS, DEFAULT_SPEC, EXPANSIONS, MODELS, RunSpec, SpecError, run_id
 
 SCALES = ("smoke", "cpu", "paper")
 SUITE_KEYS = ("description", "paper", "seeds", "fixed", "grid", "methods", "scales")
@@ -286,9 +286,9 @@ def shared_h0(spec: RunSpec) -> RunSpec:
 def _label(spec: RunSpec, varying: set[str]) -> str:
     """'sac-ce-oracle H=5 P=1 on hopper' plus the other fields that vary in the suite, where
     they are not at their default."""
-    default = RunSpec()
-    extra = "".join(f" {k}={getattr(spec, k)}" for k in sorted(varying - set(SHOWN))
-                    if getattr(default, k) is None or getattr(spec, k) != getattr(default, k))
+    shown = [k for k in sorted(varying - set(SHOWN))
+             if getattr(DEFAULT_SPEC, k) is None or getattr(spec, k) != getattr(DEFAULT_SPEC, k)]
+    extra = "".join(f" {k}={getattr(spec, k)}" for k in shown)
     return f"{spec.method} H={spec.horizon} P={spec.particles} on {spec.env}{extra}"
 
 

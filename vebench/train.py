@@ -236,12 +236,11 @@ class Trainer:
         spec, agent = self.spec, self.agent
         sample_key, key = jax.random.split(jax.random.fold_in(state.key, 17))
         batch = rb.sample(state.replay, sample_key, spec.tv_samples)
-        policy = state.agent.policy if agent.is_sac else state.agent.target_policy
-        alpha = jnp.exp(state.agent.log_alpha) if agent.is_sac else jnp.zeros(())
-        out = target_statistics(self.tv_oracle, agent.act_fn(policy, state.obs_norm),
-                                agent.q_fn(state.agent.target_critic, state.obs_norm), batch,
-                                alpha, spec.discount, spec.tv_horizons, spec.tv_particles,
-                                spec.tv_mc_steps, key)
+        out = target_statistics(
+            self.tv_oracle, agent.act_fn(agent.target_policy_params(state.agent), state.obs_norm),
+            agent.q_fn(state.agent.target_critic, state.obs_norm), batch,
+            agent.alpha(state.agent), spec.discount, spec.tv_horizons, spec.tv_particles,
+            spec.tv_mc_steps, key)
         return {f"tv_{k}": v for k, v in out.items()}
 
     # ----- compiled programs ------------------------------------------------------------------

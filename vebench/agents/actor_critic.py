@@ -131,10 +131,18 @@ class ActorCritic:
             {"params": critic_params}, norm(obs), action).min(0)
 
     # ----- targets --------------------------------------------------------------------------
+    def alpha(self, state: AgentState) -> jax.Array:
+        """The entropy temperature (DDPG: 0, no entropy terms)."""
+        return jnp.exp(state.log_alpha) if self.is_sac else jnp.zeros(())
+
+    def target_policy_params(self, state: AgentState):
+        """The policy that critic targets roll out: SAC's current one, DDPG's target network."""
+        return state.policy if self.is_sac else state.target_policy
+
     def critic_target(self, state: AgentState, norm, batch, model_params, alpha, key):
         """Regression target for Q(s, a) [B]; batch is Transition [B] or windows [B, H+1]."""
         cfg = self.cfg
-        target_policy = state.policy if self.is_sac else state.target_policy
+        target_policy = self.target_policy_params(state)
         act = self.act_fn(target_policy, norm)
         q_target = self.q_fn(state.target_critic, norm)
         if cfg.expansion == "retrace" and cfg.horizon > 0:
@@ -165,7 +173,7 @@ class ActorCritic:
         """
         cfg = self.cfg
         target_key, actor_key = jax.random.split(key)
-        alpha = jnp.exp(state.log_alpha) if self.is_sac else jnp.zeros(())
+        alpha = self.alpha(state)
         first = batch if cfg.expansion != "retrace" else jax.tree.map(lambda x: x[:, 0], batch)
 
         target = jax.lax.stop_gradient(

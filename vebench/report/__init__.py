@@ -5,5 +5,6 @@
     claims.py     the paper's seven conclusions, tested on the data
     figures.py    matplotlib figures, each a function of DataFrames
     timetable.py  the computation-time table (measured, and beside the paper's A100 figures)
+    markdown.py   DataFrames as Markdown tables
     write.py      the one place that writes files: PNGs, CSV / Markdown tables, the HTML page
 """

@@ -20,13 +20,12 @@ than half contradict it and none supports it, 'mixed' when some cells do each, o
 from __future__ import annotations
 
 import dataclasses
-import re
 
 import numpy as np
 import pandas as pd
 
 from vebench.report import stats
-from vebench.report.data import ROW_LABEL
+from vebench.report.data import ROW_LABEL, h0_sources, target_variance_frame
 
 SCORES = {"final": "final return", "auc": "mean return over training"}
 TARGET_SCORE = "target statistics"   # claim 7's cells: no return score
@@ -79,18 +78,17 @@ def _verdict(est: stats.Estimate, support, contradict) -> str:
 
 
 def _curves(scores: dict[tuple, np.ndarray], agent: str, expansions: tuple[str, ...]):
-    """Horizon curves: (setting, agent, expansion, model, particles) -> {H: scores}, with the H=0
-    point taken from the plain agent of the same particles where the method has none (the
-    suites share one H=0 run between methods; `vebench.suite.shared_h0`)."""
+    """Horizon curves: (setting, agent, expansion, model, particles) -> {H: scores}, the H = 0
+    point from `data.h0_sources`."""
     curves: dict[tuple, dict[int, np.ndarray]] = {}
     for (setting, ag, exp, model, p, h), s in scores.items():
         if ag == agent and exp in expansions and h > 0:
             curves.setdefault((setting, ag, exp, model, p), {})[h] = s
     for (setting, ag, exp, model, p), curve in curves.items():
-        own = scores.get((setting, ag, exp, model, p, 0))
-        plain = scores.get((setting, ag, "none", "none", p, 0))
-        if own is not None or plain is not None:
-            curve[0] = own if own is not None else plain
+        for e, m in h0_sources(exp, model):
+            if (setting, ag, e, m, p, 0) in scores:
+                curve[0] = scores[(setting, ag, e, m, p, 0)]
+                break
     return {k: dict(sorted(v.items())) for k, v in curves.items()}
 
 
@@ -109,9 +107,11 @@ def diminishing_cells(scores, agent: str, claim: int) -> list[Cell]:
         if 0 not in curve or len(hs) < 2 or not _enough(curve[0], curve[hs[0]], curve[hs[-1]]):
             continue
         h1, hm = hs[0], hs[-1]
-        est = stats.bootstrap(
-            [curve[0], curve[h1], curve[hm]],
-            lambda a, b, c: (stats.iqm(b) - stats.iqm(a)) / h1 - (stats.iqm(c) - stats.iqm(b)) / (hm - h1))
+
+        def gain_shrinkage(s0, s1, sm, h1=h1, hm=hm):
+            return (stats.iqm(s1) - stats.iqm(s0)) / h1 - (stats.iqm(sm) - stats.iqm(s1)) / (hm - h1)
+
+        est = stats.bootstrap([curve[0], curve[h1], curve[hm]], gain_shrinkage)
         cells.append(Cell(claim, _name(*key), f"gain/step H 0->{h1} minus H {h1}->{hm}", est,
                           _verdict(est, lambda e: e.lo > 0, lambda e: e.hi < 0)))
     return cells
@@ -170,20 +170,11 @@ def particle_cells(scores, scale) -> list[Cell]:
     return _paired_cells(scores, scale, 6, pairs, "S(P>1) - S(P=1)", equivalence=True)
 
 
-TV_METRIC = re.compile(r"^tv_(wasserstein|target_mean|target_var)_h(\d+)$")
-
-
-def variance_cells(metrics: pd.DataFrame, runs: pd.DataFrame) -> list[Cell]:
-    """From the target-variance suite's metrics (`tv_target_var_h{H}`, `tv_target_mean_h{H}`
-    per checkpoint): per setting, over (run, checkpoint) points, the mean log ratio
-    log(var(Hmax) / var(Hmin)) (supported when above 0) and the mean relative change of the
-    target mean |mean(Hmax) - mean(Hmin)| / |mean(Hmin)| (supported when below `MARGIN`)."""
-    tv = metrics[metrics.metric.str.match(TV_METRIC.pattern)]
-    if tv.empty:
-        return []
-    parsed = tv.metric.str.extract(TV_METRIC.pattern)
-    tv = tv.assign(kind=parsed[0], h=parsed[1].astype(int)).merge(runs[["run_id", "setting"]],
-                                                                   on="run_id")
+def variance_cells(tv: pd.DataFrame) -> list[Cell]:
+    """From the target-variance suite's metrics (`data.target_variance_frame`): per setting,
+    over (run, checkpoint) points, the mean log ratio log(var(Hmax) / var(Hmin)) (supported when
+    above 0) and the mean relative change of the target mean |mean(Hmax) - mean(Hmin)| /
+    |mean(Hmin)| (supported when below `MARGIN`)."""
     cells = []
     for setting, g in tv.groupby("setting"):
         hs = sorted(g.h.unique())
@@ -222,8 +213,7 @@ def all_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
             mine += diminishing_cells(scores, "ddpg", 5) + degradation_cells(scores, "ddpg", 5)
             mine += particle_cells(scores, scale)
             cells += [dataclasses.replace(c, score=name) for c in mine]
-    cells += variance_cells(metrics, runs if not runs.empty else
-                            pd.DataFrame(columns=["run_id", "setting"]))
+        cells += variance_cells(target_variance_frame(metrics, runs))
     return cells
 
 

@@ -10,6 +10,7 @@ runs of different budgets or discounts are never averaged together.
 from __future__ import annotations
 
 import dataclasses
+import re
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ import pandas as pd
 
 from vebench import results
 from vebench.report.stats import area_under_curve
-from vebench.spec import RunSpec
+from vebench.spec import DEFAULT_SPEC, RunSpec
 
 METHOD_FIELDS = ("agent", "expansion", "model", "particles", "horizon")
 SETTING_FIELDS = tuple(f.name for f in dataclasses.fields(RunSpec)
@@ -31,6 +32,16 @@ METHOD_ROWS = (("critic", "oracle", "CE oracle"), ("critic", "learned", "CE lear
                ("retrace", "none", "Retrace"), ("actor", "oracle", "AE oracle"),
                ("actor", "learned", "AE learned"))
 ROW_LABEL = {(e, m): label for e, m, label in METHOD_ROWS}
+EXPANSION_SHORT = {"critic": "CE", "actor": "AE", "retrace": "Retrace"}
+# Metrics of the target analysis (suite target-variance) that carry a horizon.
+TV_METRIC = re.compile(r"^tv_(wasserstein|target_mean|target_var)_h(\d+)$")
+
+
+def h0_sources(expansion: str, model: str) -> tuple[tuple[str, str], ...]:
+    """Where a method's H = 0 point comes from, in order: its own H = 0 run where it keeps one
+    (AE with P > 1), else the plain agent of the same P that the suites share between methods
+    (`vebench.suite.shared_h0`)."""
+    return ((expansion, model), ("none", "none"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,8 +92,8 @@ def _setting_labels(runs: pd.DataFrame) -> pd.Series:
     for env, group in runs.groupby("env"):
         keys = group[fields].map(str).agg("|".join, axis=1)
         counts = keys.value_counts()
-        reference = group.loc[keys[keys == sorted(counts[counts == counts.max()].index)[0]]
-                              .index[0], fields]
+        most_common = min(counts[counts == counts.max()].index)   # ties: the first by text
+        reference = group.loc[(keys == most_common).idxmax(), fields]
         for idx in group.index:
             diff = [f for f in fields if str(group.at[idx, f]) != str(reference[f])]
             if diff:
@@ -110,7 +121,7 @@ def load(root: Path) -> Results:
         if column not in runs_df:
             runs_df[column] = default
     # Spec fields added after a run was written: that run had the field's default behaviour.
-    defaults = RunSpec().to_dict()
+    defaults = DEFAULT_SPEC.to_dict()
     for field in SETTING_FIELDS:
         missing = runs_df[field].isna() if field in runs_df else pd.Series(True, runs_df.index)
         if missing.any():
@@ -151,5 +162,19 @@ def per_run(res: Results) -> pd.DataFrame:
                              "auc": area_under_curve(g.env_step.to_numpy(), g.value.to_numpy())}),
         include_groups=False).reset_index()
     keys = ["run_id", "setting", "setting_but_discount", "env", "method_label", *METHOD_FIELDS,
-            "discount", "seed", "status", "wall_s", "compile_s", "device", "program_seeds", "started_at"]
+            "discount", "seed", "status", "wall_s", "compile_s", "device", "program_seeds",
+            "started_at"]
     return summary.merge(res.runs[keys], on="run_id")
+
+
+def target_variance_frame(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
+    """The target analysis's per-H metrics (`TV_METRIC`) as rows: run_id, env_step, value,
+    kind ('wasserstein' | 'target_mean' | 'target_var'), h, setting, status. metrics: tidy
+    metric rows; runs: rows with run_id, setting and status (`Results.runs`, `per_run`)."""
+    tv = metrics[metrics.metric.str.match(TV_METRIC.pattern)]
+    if tv.empty:
+        return pd.DataFrame(columns=["run_id", "env_step", "value", "kind", "h", "setting",
+                                     "status"])
+    parsed = tv.metric.str.extract(TV_METRIC.pattern)
+    return tv.assign(kind=parsed[0], h=parsed[1].astype(int)).merge(
+        runs[["run_id", "setting", "status"]], on="run_id")

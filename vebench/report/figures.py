@@ -19,7 +19,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from vebench.report import stats  # noqa: E402
-from vebench.report.data import METHOD_ROWS, ROW_LABEL  # noqa: E402
+from vebench.report.data import (EXPANSION_SHORT, METHOD_ROWS, ROW_LABEL,  # noqa: E402
+                                 h0_sources)
 
 PANEL = (3.4, 2.5)   # inches per panel
 GRADIENT_METRICS = ("critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std")
@@ -75,18 +76,20 @@ def _series(ax, frame: pd.DataFrame, label: str, colour) -> None:
         ax.plot(run.env_step.iloc[-1], run.value.iloc[-1], "x", color=colour)
 
 
-def _method_frames(curves: pd.DataFrame, setting: str, agent: str, exp: str, model: str,
+def _method_frames(frame: pd.DataFrame, setting: str | None, agent: str, exp: str, model: str,
                    particles: int) -> dict[int, pd.DataFrame]:
-    """H -> the curves of that method in that setting; H = 0 from the method itself where it
-    has its own (AE with P > 1), else from the plain agent of the same P (the shared run)."""
-    c = curves[(curves.setting == setting) & (curves.agent == agent)
-               & (curves.particles == particles)]
-    own = c[(c.expansion == exp) & (c.model == model)]
+    """H -> the rows of that method (in `setting`; None: all of `frame`), the H = 0 point from
+    `data.h0_sources`."""
+    c = frame[(frame.agent == agent) & (frame.particles == particles)]
+    if setting is not None:
+        c = c[c.setting == setting]
+    own = c[(c.expansion == exp) & (c.model == model) & (c.horizon > 0)]
     frames = {int(h): g for h, g in own.groupby("horizon")}
-    if 0 not in frames:
-        plain = c[(c.expansion == "none") & (c.horizon == 0)]
-        if not plain.empty:
-            frames[0] = plain
+    for e, m in h0_sources(exp, model):
+        h0 = c[(c.expansion == e) & (c.model == m) & (c.horizon == 0)]
+        if not h0.empty:
+            frames[0] = h0
+            break
     return dict(sorted(frames.items()))
 
 
@@ -128,9 +131,10 @@ def learning_curves(curves: pd.DataFrame, agent: str, many_particles: bool = Fal
     return fig
 
 
-def _horizon_estimates(summary: pd.DataFrame, setting: str, agent: str, exp: str, model: str,
-                       p: int, score: str) -> pd.DataFrame:
-    frames = _method_frames(summary.assign(env_step=0), setting, agent, exp, model, p)
+def _horizon_estimates(summary: pd.DataFrame, setting: str | None, agent: str, exp: str,
+                       model: str, p: int, score: str) -> pd.DataFrame:
+    """Per H of a method: the IQM of `score` over seeds with its interval (`_method_frames`)."""
+    frames = _method_frames(summary, setting, agent, exp, model, p)
     rows = [{"horizon": h, "estimate": stats.iqm_ci(f[score].to_numpy(float))}
             for h, f in frames.items()]
     return pd.DataFrame(rows)
@@ -181,10 +185,9 @@ def oracle_vs_learned(summary: pd.DataFrame):
         for h, gh in g.groupby("horizon"):
             o, l_ = gh[gh.model == "oracle"].final, gh[gh.model == "learned"].final
             if len(o) and len(l_):
-                lines.append({"setting": setting, "line": f"{agent.upper()} "
-                              f"{ROW_LABEL[(exp, 'oracle')].split()[0]}" + (f" P={p}" if p > 1
-                                                                             else ""),
-                              "horizon": h, "estimate": stats.iqm_difference(o, l_)})
+                line = f"{agent.upper()} {EXPANSION_SHORT[exp]}" + (f" P={p}" if p > 1 else "")
+                lines.append({"setting": setting, "line": line, "horizon": h,
+                              "estimate": stats.iqm_difference(o, l_)})
     if not lines:
         return None
     df = pd.DataFrame(lines)
@@ -255,8 +258,7 @@ def model_errors(frames: dict[str, pd.DataFrame]):
 def target_variance(tv: pd.DataFrame, returns: pd.DataFrame):
     """The appendix figure: per checkpoint, evaluation return, Wasserstein distance between the
     H-step target particles and Monte-Carlo returns, target mean and target variance, one line
-    per H; one row per setting. tv: rows of `tv_*` metrics with columns kind, h (see
-    `claims.TV_METRIC`) plus `data.metric_frame` columns; returns: `metric_frame` of
+    per H; one row per setting. tv: `data.target_variance_frame`; returns: `metric_frame` of
     eval_return for the same runs."""
     if tv.empty:
         return None
@@ -288,10 +290,8 @@ def discount_ablation(summary: pd.DataFrame):
     for key, g in summary.groupby("setting_but_discount"):
         if g.discount.nunique() < 2:
             continue
-        for exp, model, p in _rows(g, "sac", False) + _rows(g, "ddpg", False):
-            for agent in sorted(g.agent.unique()):
-                if ((g.agent == agent) & (g.expansion == exp) & (g.model == model)).any():
-                    panels.append((g, agent, exp, model, p))
+        for agent in sorted(g.agent.unique()):
+            panels += [(g, agent, exp, model, p) for exp, model, p in _rows(g, agent, False)]
     if not panels:
         return None
     fig, axes = _grid(1, len(panels), "discount ablation: final return against H "
@@ -302,7 +302,7 @@ def discount_ablation(summary: pd.DataFrame):
         cmap = plt.get_cmap("plasma")
         for k, d in enumerate(discounts):
             gd = g[g.discount == d]
-            est = _horizon_estimates(gd.assign(setting="_"), "_", agent, exp, model, p, "final")
+            est = _horizon_estimates(gd, None, agent, exp, model, p, "final")
             if not est.empty:
                 _errorbar(ax, est.horizon, est.estimate, f"discount={d}",
                           color=cmap(0.85 * k / max(len(discounts) - 1, 1)))

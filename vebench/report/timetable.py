@@ -14,13 +14,15 @@ from importlib import resources
 import numpy as np
 import pandas as pd
 
+from vebench.report.data import EXPANSION_SHORT
+from vebench.report.markdown import markdown_table
+
 # The paper's rows: its table reports SAC with oracle dynamics (and model-free Retrace).
 PAPER_METHOD = {("sac", "critic", "oracle"): "SAC-CE", ("sac", "actor", "oracle"): "SAC-AE",
                 ("sac", "none", "none"): "SAC-CE",   # H = 0: the paper's rows share one plain SAC
                 ("sac", "retrace", "none"): "Retrace"}
 PAPER_ENV = {"inverted_pendulum": "InvertedPendulum", "hopper": "Hopper+Walker2d",
              "walker2d": "Hopper+Walker2d", "halfcheetah": "HalfCheetah"}
-SHORT = {"critic": "CE", "actor": "AE", "retrace": "Retrace"}
 
 
 def human(seconds: float) -> str:
@@ -48,7 +50,8 @@ def paper_times() -> pd.DataFrame:
 def _row_name(agent: str, expansion: str, model: str, particles: int) -> str:
     if expansion == "none":
         return agent.upper() + (f" P={particles}" if particles > 1 else "")
-    name = f"{agent.upper()}-{SHORT[expansion]}" + (f" ({model})" if model != "none" else "")
+    name = f"{agent.upper()}-{EXPANSION_SHORT[expansion]}"
+    name += f" ({model})" if model != "none" else ""
     return name + (f" P={particles}" if particles > 1 else "")
 
 
@@ -64,16 +67,20 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
         seeds_per_program=("program_seeds", lambda p: int(np.median([len(x.split(","))
                                                                    for x in p]))),
         device=("device", lambda d: ",".join(sorted(set(d))))).reset_index()
-    plain = cells[cells.expansion == "none"].set_index(["setting", "agent", "particles"]).seconds
+    group = ["setting", "agent", "particles"]
+    plain = cells[cells.expansion == "none"].set_index(group).seconds
+    methods: dict[tuple, set] = {}   # (setting, agent, P) -> the expanded methods run there
+    for r in cells[cells.expansion != "none"].itertuples():
+        methods.setdefault((r.setting, r.agent, r.particles), set()).add((r.expansion, r.model))
     rows = []
     for _, c in cells.iterrows():
-        h0 = plain.get((c.setting, c.agent, c.particles), np.nan)
+        key = (c.setting, c.agent, c.particles)
+        h0 = plain.get(key, np.nan)
+        # The plain H = 0 run is the H = 0 cell of every method row beside it (its own row
+        # when there is none).
         targets = [(c.expansion, c.model)] if c.expansion != "none" else \
-            [(e, m) for e, m in {(r.expansion, r.model) for r in cells.itertuples()
-                                 if r.setting == c.setting and r.agent == c.agent
-                                 and r.particles == c.particles and r.expansion != "none"}]
-        targets = targets or [("none", "none")]  # no expanded run beside it: its own row
-        for exp, model in targets:   # the plain H = 0 run is the H = 0 cell of every row
+            sorted(methods.get(key, {("none", "none")}))
+        for exp, model in targets:
             rows.append({**c.to_dict(), "expansion": exp, "model": model,
                          "method": _row_name(c.agent, exp, model, c.particles),
                          "ratio_h0": c.seconds / h0 if np.isfinite(h0) else np.nan})
@@ -131,7 +138,5 @@ def markdown(table: pd.DataFrame, compare_paper: bool) -> str:
     """`wide` as a Markdown table, with a note on what the cells are."""
     if table.empty:
         return "no timed runs in the results"
-    w = wide(table, compare_paper)
-    lines = ["| " + " | ".join(w.columns) + " |", "|" + "---|" * len(w.columns)]
-    lines += ["| " + " | ".join(row) + " |" for row in w.astype(str).itertuples(index=False)]
-    return "\n".join(lines) + "\n" + NOTE + (PAPER_NOTE if compare_paper else "")
+    return markdown_table(wide(table, compare_paper)) + "\n" + NOTE + \
+        (PAPER_NOTE if compare_paper else "")

@@ -16,11 +16,11 @@ import io
 from pathlib import Path
 
 import matplotlib.pyplot as plt
-import numpy as np
 import pandas as pd
 
 from vebench import results
 from vebench.report import claims, data, figures, stats, timetable
+from vebench.report.markdown import markdown_table
 
 
 @dataclasses.dataclass
@@ -61,19 +61,16 @@ def provenance_table(runs: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _figure_reasons(res: data.Results) -> dict[str, str]:
-    return {
-        "learning_curves": "no runs with evaluation returns",
-        "horizon": "no method run at a horizon H > 0",
-        "oracle_vs_learned": "no configuration run with both the oracle and the learned model "
-                             "at equal H",
-        "gradients": "no gradient statistics recorded",
-        "model_error": "no run with the learned model (suites model-accuracy, "
-                       "diminishing-horizon)",
-        "target_variance": "no target-variance results (tv_* metrics; suite target-variance)",
-        "discount_ablation": "no setting run at two or more discounts (suite "
-                             "discount-ablation)",
-    }
+# Why a figure is missing from a report, by figure.
+MISSING_BECAUSE = {
+    "horizon": "no method run at a horizon H > 0",
+    "oracle_vs_learned": "no configuration run with both the oracle and the learned model at "
+                         "equal H",
+    "gradients": "no gradient statistics recorded",
+    "model_error": "no run with the learned model (suites model-accuracy, diminishing-horizon)",
+    "target_variance": "no target-variance results (tv_* metrics; suite target-variance)",
+    "discount_ablation": "no setting run at two or more discounts (suite discount-ablation)",
+}
 
 
 def build(res: data.Results, source: str) -> Report:
@@ -83,7 +80,7 @@ def build(res: data.Results, source: str) -> Report:
         rep.missing.append(f"{source} holds no runs: run `vebench run SUITE --scale SCALE --out "
                            f"{source}` first")
         return rep
-    reasons = _figure_reasons(res)
+    reasons = MISSING_BECAUSE
     per_run = data.per_run(res)
     curves = data.metric_frame(res, "eval_return")
 
@@ -120,12 +117,8 @@ def build(res: data.Results, source: str) -> Report:
     errors = {m: data.metric_frame(res, m) for m, _ in figures.MODEL_METRICS}
     add("model_error", figures.model_errors(errors), "how wrong the learned model is: one-step "
         "and H-step prediction error along training, by H", reasons["model_error"])
-    tv = res.metrics[res.metrics.metric.str.match(claims.TV_METRIC.pattern)]
-    if not tv.empty:
-        parsed = tv.metric.str.extract(claims.TV_METRIC.pattern)
-        tv = tv.assign(kind=parsed[0], h=parsed[1].astype(int)).merge(
-            res.runs[["run_id", "setting", "status"]], on="run_id")
-    add("target_variance", figures.target_variance(tv, curves) if not tv.empty else None,
+    tv = data.target_variance_frame(res.metrics, res.runs)
+    add("target_variance", figures.target_variance(tv, curves),
         "targets along training: return, Wasserstein distance to Monte-Carlo returns, target "
         "mean and variance by H", reasons["target_variance"])
     add("discount_ablation", figures.discount_ablation(per_run),
@@ -150,21 +143,6 @@ def build(res: data.Results, source: str) -> Report:
         rep.missing.append(f"run {row.run_id} ({row.method_label} H={row.horizon} seed "
                            f"{row.seed}) failed: {first}")
     return rep
-
-
-def _markdown(df: pd.DataFrame) -> str:
-    if df.empty:
-        return "(empty)"
-    shown = df.copy()
-    for c in shown.columns:
-        if shown[c].dtype.kind == "f":
-            shown[c] = shown[c].map(lambda v: "" if not np.isfinite(v) else f"{v:.4g}")
-    cols = list(shown.columns)
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for row in shown.astype(str).itertuples(index=False):
-        lines.append("| " + " | ".join(v.replace("|", "/").replace("\n", " ") for v in row)
-                     + " |")
-    return "\n".join(lines)
 
 
 def _png(fig) -> bytes:
@@ -196,7 +174,7 @@ def write(rep: Report, out: Path) -> Path:
         write_table(df, out / f"{name}.csv")
         shown = timetable.wide(df, compare_paper=True) if name == "time_table" and not df.empty \
             else df     # the time table is shown as the paper's (H columns), kept long in CSV
-        md += [f"## {name}", caption, "", _markdown(shown), ""]
+        md += [f"## {name}", caption, "", markdown_table(shown), ""]
         body.append(f"<h2>{name}</h2><p>{html.escape(caption)}</p>"
                     + shown.to_html(index=False, na_rep="", float_format=lambda v: f"{v:.4g}"))
     for name, (_, caption) in rep.figures.items():
