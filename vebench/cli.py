@@ -46,6 +46,7 @@ def main() -> None:
 @app.command("train")
 def train_cli(
     env: Annotated[str, typer.Option(help="inverted_pendulum, cartpole_swingup, hopper, walker2d, halfcheetah")] = "inverted_pendulum",
+    variant: Annotated[str, typer.Option(help="paper (the authors' environments) or brax (Brax 0.14's)")] = "paper",
     agent: Annotated[str, typer.Option(help="sac or ddpg")] = "sac",
     expansion: Annotated[str, typer.Option(help="none, critic (CE), actor (AE) or retrace")] = "none",
     model: Annotated[str, typer.Option(help="none, oracle or learned (for critic/actor)")] = "none",
@@ -55,14 +56,16 @@ def train_cli(
     steps: Annotated[Optional[int], typer.Option(help="real agent steps (default: the env's budget)")] = None,
     evals: Annotated[int, typer.Option(help="evaluation points over the run")] = 10,
     backend: Annotated[Optional[str], typer.Option(help="physics backend (default: the env's)")] = None,
+    model_schedule: Annotated[str, typer.Option(help="learned model's training: paper or cpu")] = "paper",
     out: Annotated[Path, typer.Option(help="results directory")] = Path("results"),
     cache_dir: Annotated[Optional[Path], typer.Option(help="JAX compilation cache")] = DEFAULT_CACHE,
 ) -> None:
     """Train one configuration for the given seeds and record every run in OUT."""
     try:
         seed_list = parse_seeds(seeds)
-        spec = RunSpec(env=env, agent=agent, expansion=expansion, model=model, horizon=horizon,
-                       particles=particles, steps=steps, evals=evals, backend=backend).resolve()
+        spec = RunSpec(env=env, variant=variant, agent=agent, expansion=expansion, model=model,
+                       horizon=horizon, particles=particles, steps=steps, evals=evals,
+                       backend=backend, model_schedule=model_schedule).resolve()
     except SpecError as exc:
         fail(str(exc))
     if out.exists() and not out.is_dir():
@@ -76,11 +79,14 @@ def train_cli(
                    f"eval return [{returns}], {row['time_train_s'][0]:.1f}s", err=True)
 
     typer.echo(f"training {spec.method} H={spec.horizon} P={spec.particles} on {spec.env} "
-               f"({spec.backend}) for {spec.steps} steps, seeds {seed_list}", err=True)
+               f"({spec.variant}, {spec.backend}) for {spec.steps} steps, seeds {seed_list}",
+               err=True)
     rows = train_and_record(spec, seed_list, out, progress)
     for row in rows:
         detail = row["error"].splitlines()[0] if row["status"] == "failed" else \
             f"final return {row['final_return']:.1f}"
+        if row.get("diverged_at_step") is not None:
+            detail += f", diverged at step {row['diverged_at_step']}"
         typer.echo(f"run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
                    f"wall {row['wall_s']:.0f}s")
     typer.echo(f"results: {out / 'runs.csv'} and {out / 'metrics.csv'}")

@@ -20,16 +20,39 @@ def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
+# Metrics of the interval in which a seed diverged that are still recorded: the evaluation of
+# its last finite parameters (the policy the run stopped with) and the divergence flag.
+KEPT_AT_DIVERGENCE = ("eval_return", "diverged")
+NOT_TIDY = ("env_steps", "diverged_step")   # the x axis, and a field of the run row
+
+
+def divergence(result: TrainResult, j: int) -> tuple[int | None, int]:
+    """(env step at which seed j diverged or None, index of the interval it diverged in, or
+    the number of intervals when it did not)."""
+    step = int(result.metrics["diverged_step"][-1, j])
+    if step < 0:
+        return None, len(result.metrics["diverged"])
+    return step, int(np.argmax(result.metrics["diverged"][:, j] > 0))
+
+
 def tidy_metrics(result: TrainResult, ids: list[str]) -> pd.DataFrame:
-    """Long rows (run_id, env_step, metric, value) from a result's [intervals, seeds] arrays."""
-    steps = result.metrics["env_steps"]
+    """Long rows (run_id, env_step, metric, value) from a result's [intervals, seeds] arrays.
+
+    A diverged seed's record stops where it diverged, as the paper's runs stop: every interval
+    before, then at the step of divergence only `KEPT_AT_DIVERGENCE`, then nothing."""
     frames = []
-    for name, values in result.metrics.items():
-        if name == "env_steps":
-            continue
-        for j, rid in enumerate(ids):
-            frames.append(pd.DataFrame({"run_id": rid, "env_step": steps[:, j].astype(np.int64),
-                                        "metric": name, "value": values[:, j].astype(float)}))
+    for j, rid in enumerate(ids):
+        diverged_at, stop = divergence(result, j)
+        steps = result.metrics["env_steps"][:, j].astype(np.int64)
+        for name, values in result.metrics.items():
+            if name in NOT_TIDY:
+                continue
+            frames.append(pd.DataFrame({"run_id": rid, "env_step": steps[:stop], "metric": name,
+                                        "value": values[:stop, j].astype(float)}))
+            if diverged_at is not None and name in KEPT_AT_DIVERGENCE:
+                frames.append(pd.DataFrame({"run_id": [rid], "env_step": [diverged_at],
+                                            "metric": [name],
+                                            "value": [float(values[stop, j])]}))
     return pd.concat(frames, ignore_index=True)
 
 
@@ -49,10 +72,13 @@ def run_rows(spec: RunSpec, seeds: list[int], result: TrainResult | None, *, sta
         if result is None:
             row.update(status="failed", error=error, final_return=float("nan"))
         else:
-            diverged = bool(result.metrics["diverged"][-1, j])
-            row.update(status="diverged" if diverged else "complete", error="",
-                       final_return=float(result.metrics["eval_return"][-1, j]),
-                       env_steps=int(result.metrics["env_steps"][-1, j]),
+            diverged_at, stop = divergence(result, j)
+            last = min(stop, len(result.metrics["eval_return"]) - 1)
+            row.update(status="diverged" if diverged_at is not None else "complete", error="",
+                       diverged_at_step=diverged_at,
+                       final_return=float(result.metrics["eval_return"][last, j]),
+                       env_steps=int(diverged_at if diverged_at is not None
+                                     else result.metrics["env_steps"][-1, j]),
                        compile_s=result.compile_s,
                        **{f"{phase}_s": t for phase, t in result.phase_s.items()})
         rows.append(row)

@@ -12,7 +12,9 @@ import hashlib
 import json
 from typing import Any
 
-from vebench.envs import ENV_DEFAULTS, ENV_NAMES, BACKENDS
+from vebench.envs import (ENV_DEFAULTS, ENV_NAMES, VARIANTS, allowed_backends, default_backend,
+                          oracle_capable)
+from vebench.model_schedule import SCHEDULE_NAMES
 
 AGENTS = ("sac", "ddpg")
 EXPANSIONS = ("none", "critic", "actor", "retrace")
@@ -31,9 +33,13 @@ class RunSpec:
     model ('none' | 'oracle' | 'learned'; 'none' for model-free runs), horizon H >= 0 (model
     steps for CE/AE, extra replay steps for Retrace), particles P >= 1 (targets averaged).
     Budget and environment fields default to the environment's row of the paper's table.
+    variant ('paper' | 'brax') picks the environment as the paper's authors ran it or Brax 0.14's
+    standard one (`vebench.envs`); model_schedule names how much the learned model trains
+    (`vebench.model_schedule`).
     """
 
     env: str = "inverted_pendulum"
+    variant: str = "paper"
     agent: str = "sac"
     expansion: str = "none"
     model: str = "none"
@@ -65,10 +71,8 @@ class RunSpec:
     # Learned model.
     ensemble_size: int = 5
     model_hidden: tuple[int, ...] = (256, 256, 256, 256)
-    model_lr: float = 1e-3
     model_batch_size: int = 256
-    model_pretrain_steps: int = 1000
-    model_updates_per_step: int = 1
+    model_schedule: str = "paper"
     # Target-distribution analysis at every evaluation (suite target-variance; off when empty):
     # for tv_samples replay samples, tv_particles particles of the H-step target for each H in
     # tv_horizons and of a tv_mc_steps-step Monte-Carlo return, with the oracle.
@@ -78,14 +82,19 @@ class RunSpec:
     tv_mc_steps: int = 300
 
     def resolve(self) -> "RunSpec":
-        """Fill environment defaults, then validate; raises `SpecError`."""
+        """Normalise H = 0 (`plain_at_h0`), fill environment defaults, then validate; raises
+        `SpecError`."""
         if self.env not in ENV_DEFAULTS:
             raise SpecError(f"unknown environment {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        if self.variant not in VARIANTS:
+            raise SpecError(f"unknown variant {self.variant!r}; allowed: {', '.join(VARIANTS)}")
         d = ENV_DEFAULTS[self.env]
         filled = {f: getattr(d, f) for f in ("steps", "num_envs", "min_replay", "batch_size",
-                                             "discount", "action_repeat", "episode_length",
-                                             "backend") if getattr(self, f) is None}
-        spec = dataclasses.replace(self, **filled)
+                                             "discount", "action_repeat", "episode_length")
+                  if getattr(self, f) is None}
+        if self.backend is None:
+            filled["backend"] = default_backend(self.env, self.variant)
+        spec = plain_at_h0(dataclasses.replace(self, **filled))
         spec.validate()
         return spec
 
@@ -98,6 +107,11 @@ class RunSpec:
                                 f"{', '.join(allowed)}")
         if self.env not in ENV_DEFAULTS:
             raise SpecError(f"unknown environment {self.env!r}; allowed: {', '.join(ENV_NAMES)}")
+        if self.variant not in VARIANTS:
+            raise SpecError(f"unknown variant {self.variant!r}; allowed: {', '.join(VARIANTS)}")
+        if self.model_schedule not in SCHEDULE_NAMES:
+            raise SpecError(f"unknown model_schedule {self.model_schedule!r}; allowed: "
+                            f"{', '.join(SCHEDULE_NAMES)}")
         if self.horizon < 0:
             raise SpecError(f"horizon must be >= 0, got {self.horizon}")
         if self.particles < 1:
@@ -110,15 +124,17 @@ class RunSpec:
                 raise SpecError(f"{name} must be a positive integer, got {value}")
         if self.discount is not None and not 0.0 <= self.discount < 1.0:
             raise SpecError(f"discount must be in [0, 1), got {self.discount}")
-        if self.backend is not None and self.env != "point_mass" and self.backend not in BACKENDS:
-            raise SpecError(f"unknown backend {self.backend!r}; allowed: {', '.join(BACKENDS)}")
+        backends = allowed_backends(self.env, self.variant)
+        if self.backend is not None and self.backend not in backends:
+            raise SpecError(f"backend {self.backend!r} is not available for {self.env} "
+                            f"(variant {self.variant}); allowed: {', '.join(backends)}")
         model_based = self.expansion in ("critic", "actor")
         if model_based and self.model == "none":
             raise SpecError(f"expansion {self.expansion!r} needs a model; allowed: oracle, learned")
         if not model_based and self.model != "none":
             raise SpecError(f"expansion {self.expansion!r} uses no model, got model "
                             f"{self.model!r}; allowed: none")
-        oracle_backend = self.backend in (None, "generalized", "analytic")
+        oracle_backend = self.backend is None or oracle_capable(self.backend)
         if self.model == "oracle" and not oracle_backend:
             raise SpecError(f"the oracle needs backend 'generalized' (its state is (q, qd)); "
                             f"got backend {self.backend!r}")
@@ -165,6 +181,18 @@ class RunSpec:
             raise SpecError(f"unknown spec key {unknown[0]!r}; allowed: {', '.join(sorted(fields))}")
         data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         return cls(**data)
+
+
+def plain_at_h0(spec: RunSpec) -> RunSpec:
+    """H = 0 is the plain agent: at H = 0 the model is never used, and CE's and Retrace's targets
+    are the plain TD target, as is AE's objective with one particle. Such a spec becomes
+    expansion 'none', model 'none' (particles kept: with P > 1 the plain target averages P
+    next-action samples), so every H = 0 run of a method has the plain agent's run id. AE with
+    P > 1 at H = 0 averages its objective over P actions and stays AE."""
+    if spec.horizon == 0 and (spec.expansion in ("critic", "retrace")
+                              or (spec.expansion == "actor" and spec.particles == 1)):
+        return dataclasses.replace(spec, expansion="none", model="none")
+    return spec
 
 
 # Fields added after the first results were written: left out of the run id while at their

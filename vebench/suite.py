@@ -21,13 +21,10 @@ a fixed field, but a field must not be both a grid axis and set in ``fixed`` or 
 (`RunSpec.resolve`). Any violation raises `SuiteError` naming the file, the key and what is
 allowed, when the suite is loaded: a suite with one bad scale runs nothing.
 
-H = 0 runs are shared. At H = 0 the model is never used, and CE's target and Retrace's target
-are the plain TD target, as is AE's objective with one particle. Such a run is rewritten to the
-plain agent (expansion 'none', model 'none', particles kept: with P > 1 the plain target averages
-P next-action samples), and runs that become identical are one run. So the H = 0 point of every
-method row of a suite is the same plain SAC (or DDPG) run, and the diminishing-horizon grid has
-5 methods x 6 horizons + 1 plain agent per environment. AE with P > 1 at H = 0 averages its
-objective over P actions and is kept as AE.
+H = 0 runs are shared: `RunSpec.resolve` rewrites a method at H = 0 to the plain agent
+(`vebench.spec.plain_at_h0`), and runs that become identical are one run. So the H = 0 point of
+every method row of a suite is the same plain SAC (or DDPG) run, and the diminishing-horizon grid
+has 5 methods x 6 horizons + 1 plain agent per environment.
 
 Runs that differ only in seed form a `SeedGroup`, trained as one vmapped program.
 """
@@ -275,14 +272,6 @@ class _Checker:
 
 
 # ----- expansion ------------------------------------------------------------------------------
-def shared_h0(spec: RunSpec) -> RunSpec:
-    """The H = 0 rewrite: CE, Retrace and single-particle AE at H = 0 are the plain agent."""
-    if spec.horizon == 0 and (spec.expansion in ("critic", "retrace")
-                              or (spec.expansion == "actor" and spec.particles == 1)):
-        return dataclasses.replace(spec, expansion="none", model="none")
-    return spec
-
-
 def _label(spec: RunSpec, varying: set[str]) -> str:
     """'sac-ce-oracle H=5 P=1 on hopper' plus the other fields that vary in the suite, where
     they are not at their default."""
@@ -307,7 +296,7 @@ def expand(check: _Checker, where: str, seeds: tuple[int, ...], fixed: dict, gri
         for row in methods:
             fields = {**fixed, **row, **dict(zip(grid, point))}
             try:
-                spec = shared_h0(RunSpec.from_dict(fields)).resolve()
+                spec = RunSpec.from_dict(fields).resolve()
             except SpecError as exc:
                 shown = ", ".join(f"{k}={v!r}" for k, v in fields.items() if k in varying)
                 raise check.error(f"{where} run {{{shown}}}", str(exc)) from None

@@ -3,18 +3,22 @@
 A run is: `init` (networks, replay, environments), `prefill` (uniform-random actions until the
 replay holds `min_replay` transitions, then the learned model's pre-training), and `evals`
 log intervals. Each interval is ONE jitted `lax.scan` over collection steps; every collection step
-steps `num_envs` environments once, trains the learned model `model_updates_per_step` times and
-makes `num_envs` agent updates (one gradient update per real transition). Evaluation is its own
-program. Every program takes and returns a `TrainState` with a leading seed axis, so
-`Trainer.train([0, 1, 2, 3])` runs four seeds as one program.
+steps `num_envs` environments once, fits the learned model as its schedule says
+(`vebench.model_schedule`: the paper's is one epoch over the replay) and makes `num_envs` agent
+updates (one gradient update per real transition). Evaluation is its own program. Every program
+takes and returns a `TrainState` with a leading seed axis, so `Trainer.train([0, 1, 2, 3])` runs
+four seeds as one program.
 
-A seed whose losses or parameters become NaN/inf is marked diverged at that update and its
-parameters stop changing; the other seeds carry on.
+Divergence, as in the paper (its runs stop): a seed whose losses or gradients become NaN/inf at
+an update is marked diverged at that update's environment step (`diverged_step`), its
+parameters stop changing, and its record ends there (`vebench.experiment`); the other seeds of
+the program carry on.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import fractions
 import math
 import time
 from typing import Any, Callable
@@ -32,6 +36,7 @@ from vebench.dynamics import LearnedDynamics, OracleDynamics
 from vebench.ensemble import Ensemble
 from vebench.envs import EnvState, make_env, Transition
 from vebench.envs.core import step_and_reset
+from vebench.model_schedule import MODEL_SCHEDULES
 from vebench.spec import RunSpec
 from vebench.target_analysis import target_statistics
 
@@ -48,7 +53,9 @@ class TrainState:
     model: Any               # EnsembleState for the learned model, else an empty dict
     key: jax.Array
     diverged: jax.Array      # bool []
+    diverged_step: jax.Array  # int32 [] env_steps at the update that diverged, -1 if none
     env_steps: jax.Array     # int32 [] real agent steps so far (all envs)
+    model_minibatches: jax.Array  # int32 [] learned-model minibatches so far (pre-training too)
 
 
 @dataclasses.dataclass
@@ -68,14 +75,16 @@ class Trainer:
     def __init__(self, spec: RunSpec):
         spec = spec.resolve()
         self.spec = spec
-        self.env = make_env(spec.env, backend=spec.backend, action_repeat=spec.action_repeat,
-                            episode_length=spec.episode_length)
+        self.env = make_env(spec.env, variant=spec.variant, backend=spec.backend,
+                            action_repeat=spec.action_repeat, episode_length=spec.episode_length)
         env = self.env
+        self.schedule = MODEL_SCHEDULES[spec.model_schedule]
         self.ensemble = None
         model = None
         if spec.model == "learned":
             self.ensemble = Ensemble(env.obs_size, env.action_size, members=spec.ensemble_size,
-                                     hidden=spec.model_hidden, learning_rate=spec.model_lr)
+                                     hidden=spec.model_hidden,
+                                     learning_rate=self.schedule.learning_rate)
             model = LearnedDynamics(env, self.ensemble)
         elif spec.model == "oracle":
             model = OracleDynamics(env)
@@ -110,7 +119,8 @@ class Trainer:
         model = self.ensemble.init(model_key) if self.ensemble else {}
         return TrainState(self.agent.init(agent_key), Normalizer.create(env.obs_size),
                           rb.create(example, self.replay_rows), env_state, model, key,
-                          jnp.zeros((), bool), jnp.zeros((), jnp.int32))
+                          jnp.zeros((), bool), jnp.full((), -1, jnp.int32),
+                          jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
 
     def _collect(self, state: TrainState, random_actions: bool) -> TrainState:
         env, E = self.env, self.spec.num_envs
@@ -128,20 +138,30 @@ class Trainer:
                              obs_norm=state.obs_norm.update(transition.obs), key=key,
                              env_steps=state.env_steps + E)
 
-    def _fit_model(self, state: TrainState, updates: int) -> TrainState:
-        if self.ensemble is None or updates == 0:
+    def _step_minibatches(self, state: TrainState) -> jax.Array:
+        """The schedule's minibatches after a collection step: floor(N / batch * epochs), N the
+        transitions in the replay, with the epochs as an exact fraction (int32 [])."""
+        epochs = fractions.Fraction(self.schedule.epochs_per_step).limit_denominator(1000)
+        n = state.replay.size * self.spec.num_envs
+        count = (n * epochs.numerator) // (self.spec.model_batch_size * epochs.denominator)
+        return jnp.maximum(count, self.schedule.min_minibatches_per_step).astype(jnp.int32)
+
+    def _fit_model(self, state: TrainState, minibatches) -> TrainState:
+        """`minibatches` (an int or a traced int32 []) Adam steps of the ensemble, each on
+        `model_batch_size` transitions per member drawn from the replay's training split."""
+        if self.ensemble is None:
             return state
         spec = self.spec
-
-        def one(model, key):
-            b = rb.sample_split(state.replay, key, (spec.ensemble_size, spec.model_batch_size),
-                                holdout=False)
-            new, loss = self.ensemble.update(model, b.obs, b.action, b.next_obs, b.reward)
-            return new, loss
-
         key, sub = jax.random.split(state.key)
-        model, _ = jax.lax.scan(one, state.model, jax.random.split(sub, updates))
-        return state.replace(model=model, key=key)
+
+        def one(i, model):
+            b = rb.sample_split(state.replay, jax.random.fold_in(sub, i),
+                                (spec.ensemble_size, spec.model_batch_size), holdout=False)
+            return self.ensemble.update(model, b.obs, b.action, b.next_obs, b.reward)[0]
+
+        model = jax.lax.fori_loop(0, minibatches, one, state.model)
+        return state.replace(model=model, key=key,
+                             model_minibatches=state.model_minibatches + minibatches)
 
     def _update(self, state: TrainState):
         spec = self.spec
@@ -153,19 +173,23 @@ class Trainer:
         agent, metrics = self.agent.update(state.agent, state.obs_norm, batch, state.model,
                                            update_key, frozen=state.diverged)
         applied = metrics.pop("applied")
-        return state.replace(agent=agent, key=key, diverged=~applied), metrics
+        newly = ~applied & ~state.diverged
+        return state.replace(agent=agent, key=key, diverged=~applied,
+                             diverged_step=jnp.where(newly, state.env_steps,
+                                                     state.diverged_step)), metrics
 
     def _prefill(self, state: TrainState) -> TrainState:
         state = jax.lax.scan(lambda s, _: (self._collect(s, True), None), state, None,
                              length=self.prefill_iters)[0]
-        return self._fit_model(state, self.spec.model_pretrain_steps)
+        return self._fit_model(state, self.schedule.pretrain_minibatches(
+            self.prefill_iters * self.spec.num_envs, self.spec.model_batch_size))
 
     def _interval(self, state: TrainState):
         E = self.spec.num_envs
 
         def iteration(state, _):
             state = self._collect(state, False)
-            state = self._fit_model(state, self.spec.model_updates_per_step)
+            state = self._fit_model(state, self._step_minibatches(state))
             state, metrics = jax.lax.scan(lambda s, _: self._update(s), state, None, length=E)
             return state, jax.tree.map(jnp.mean, metrics)
 
@@ -174,6 +198,8 @@ class Trainer:
         metrics["model_error"] = self._model_error(state)
         metrics["model_error_h"] = self._model_rollout_error(state)
         metrics["diverged"] = state.diverged.astype(jnp.float32)
+        metrics["diverged_step"] = state.diverged_step.astype(jnp.float32)
+        metrics["model_minibatches"] = state.model_minibatches.astype(jnp.float32)
         metrics["env_steps"] = state.env_steps.astype(jnp.float32)
         return state, metrics
 
@@ -251,7 +277,7 @@ class Trainer:
                   "evaluate": self._evaluate, "target_variance": self._target_variance,
                   # One collection iteration's phases on their own, for the phase split.
                   "collect": lambda s: self._collect(s, False),
-                  "model_fit": lambda s: self._fit_model(s, self.spec.model_updates_per_step),
+                  "model_fit": lambda s: self._fit_model(s, self._step_minibatches(s)),
                   "update": lambda s: jax.lax.scan(lambda s, _: self._update(s), s, None,
                                                    length=E)[0]}[name]
             self._programs[name] = jax.jit(jax.vmap(fn))

@@ -180,8 +180,9 @@ class ActorCritic:
             self.critic_target(state, norm, batch, model_params, alpha, target_key))
 
         def critic_loss(params):
+            # 0.5 * the mean over both heads and the batch, as the authors' critic loss.
             q = self.critic_net.apply({"params": params}, norm(first.obs), first.action)
-            return 0.5 * ((q - target[None]) ** 2).mean(0).sum()
+            return 0.5 * ((q - target[None]) ** 2).mean()
 
         def actor_loss(params):
             act = self.act_fn(params, norm)

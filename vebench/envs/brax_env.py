@@ -37,31 +37,49 @@ def _terminated_cartpole_swingup(obs: jax.Array) -> jax.Array:
     return terminated(obs)
 
 
+def _terminated_hopper_paper(obs: jax.Array) -> jax.Array:
+    # The authors' Hopper ends only when the torso is below 0.7 (obs[0] is the torso's z).
+    return ~(obs[..., 0] > 0.7)
+
+
+def _terminated_walker2d_paper(obs: jax.Array) -> jax.Array:
+    z = obs[..., 0]
+    return ~((z > 0.7) & (z < 2.0))
+
+
+# (variant, env) -> termination from the observation, as the environment's own step decides it.
 TERMINATION_FNS = {
-    "inverted_pendulum": _terminated_inverted_pendulum,
-    "cartpole_swingup": _terminated_cartpole_swingup,
-    "hopper": _terminated_hopper,
-    "walker2d": _terminated_walker2d,
-    "halfcheetah": _terminated_never,
+    ("brax", "inverted_pendulum"): _terminated_inverted_pendulum,
+    ("brax", "cartpole_swingup"): _terminated_cartpole_swingup,
+    ("brax", "hopper"): _terminated_hopper,
+    ("brax", "walker2d"): _terminated_walker2d,
+    ("brax", "halfcheetah"): _terminated_never,
+    ("paper", "hopper"): _terminated_hopper_paper,
+    ("paper", "walker2d"): _terminated_walker2d_paper,
+    ("paper", "halfcheetah"): _terminated_never,
 }
 
 
 class BraxEnv(Env):
     """A Brax PipelineEnv with action repeat and oracle access.
 
-    `step` repeats the action `action_repeat` times with Brax's own `step` (so reward and
-    termination are exactly the environment's), sums the rewards, and freezes the state after a
-    terminal control step, as Brax's EpisodeWrapper does.
+    Variant 'brax': `step` repeats the action `action_repeat` times with Brax's own `step` (so
+    reward and termination are exactly the environment's), sums the rewards, and freezes the
+    state after a terminal control step, as Brax's EpisodeWrapper does. Variant 'paper': the
+    PipelineEnv's own step already lasts `action_repeat` control steps (see `make_env`), so an
+    agent step is one Brax step with one reward, as in the authors' code.
     """
 
-    def __init__(self, name: str, brax_env, *, backend: str, action_repeat: int,
+    def __init__(self, name: str, brax_env, *, backend: str, variant: str, action_repeat: int,
                  episode_length: int):
         self.name = name
         self.backend = backend
+        self.variant = variant
         self.action_repeat = action_repeat
         self.episode_length = episode_length
         self._env = brax_env
-        self._terminated = TERMINATION_FNS[name]
+        self._terminated = TERMINATION_FNS[(variant, name)]
+        self._control_steps = 1 if variant == "paper" else action_repeat
 
     @property
     def obs_size(self) -> int:
@@ -82,7 +100,7 @@ class BraxEnv(Env):
     @property
     def dt(self) -> float:
         """Seconds of simulated time per agent step."""
-        return float(self._env.dt) * self.action_repeat
+        return float(self._env.dt) * self._control_steps
 
     def reset(self, key: jax.Array) -> EnvState:
         sim = self._env.reset(key)
@@ -99,7 +117,7 @@ class BraxEnv(Env):
         start = (state.sim.replace(done=jnp.zeros_like(state.sim.done)),
                  jnp.zeros(()), jnp.zeros((), bool))
         (sim, reward, terminated), _ = jax.lax.scan(control_step, start, None,
-                                                    length=self.action_repeat)
+                                                    length=self._control_steps)
         return EnvState(sim=sim, obs=sim.obs, t=state.t), reward, terminated
 
     def physics(self, state: EnvState):

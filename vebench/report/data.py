@@ -40,7 +40,7 @@ TV_METRIC = re.compile(r"^tv_(wasserstein|target_mean|target_var)_h(\d+)$")
 def h0_sources(expansion: str, model: str) -> tuple[tuple[str, str], ...]:
     """Where a method's H = 0 point comes from, in order: its own H = 0 run where it keeps one
     (AE with P > 1), else the plain agent of the same P that the suites share between methods
-    (`vebench.suite.shared_h0`)."""
+    (`vebench.spec.plain_at_h0`)."""
     return ((expansion, model), ("none", "none"))
 
 
@@ -151,15 +151,30 @@ def metric_frame(res: Results, metric: str) -> pd.DataFrame:
         .reset_index(drop=True)
 
 
+def scores(steps: np.ndarray, returns: np.ndarray, budget_end: float | None) -> dict:
+    """A run's final return and AUC from its evaluations (steps, returns sorted by step).
+
+    The diverged-run rule: a run that diverged stopped (its curve ends with the evaluation of the
+    policy it stopped with); its score is that policy's return carried to the end of the budget
+    (`budget_end`, env steps): final = the last evaluation, AUC over the budget with the last
+    value held. Without `budget_end` (complete runs) the curve is used as it is."""
+    if budget_end is not None and np.isfinite(budget_end) and budget_end > steps[-1]:
+        steps, returns = np.append(steps, budget_end), np.append(returns, returns[-1])
+    return {"final": float(returns[-1]), "auc": area_under_curve(steps, returns)}
+
+
 def per_run(res: Results) -> pd.DataFrame:
     """One row per run that has evaluations: identity, status, final return (the last
-    evaluation) and AUC (the mean evaluation return over training, `area_under_curve`)."""
+    evaluation) and AUC (the mean evaluation return over training, `area_under_curve`); a
+    diverged run scored by the diverged-run rule (`scores`)."""
     curves = metric_frame(res, "eval_return")
     if curves.empty:
         return pd.DataFrame(columns=["run_id", "setting", "final", "auc"])
+    budget = res.runs.set_index("run_id")["steps"].where(res.runs.set_index("run_id").status
+                                                         == "diverged")
     summary = curves.groupby("run_id").apply(
-        lambda g: pd.Series({"final": g.value.iloc[-1],
-                             "auc": area_under_curve(g.env_step.to_numpy(), g.value.to_numpy())}),
+        lambda g: pd.Series(scores(g.env_step.to_numpy(float), g.value.to_numpy(float),
+                                   budget.get(g.name))),
         include_groups=False).reset_index()
     keys = ["run_id", "setting", "setting_but_discount", "env", "method_label", *METHOD_FIELDS,
             "discount", "seed", "status", "wall_s", "compile_s", "device", "program_seeds",

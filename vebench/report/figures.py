@@ -204,6 +204,31 @@ def oracle_vs_learned(summary: pd.DataFrame):
     return fig
 
 
+def divergence_rates(runs: pd.DataFrame):
+    """The share of runs that diverged against H, one line per method row (agent and
+    expansion), one column per setting, labelled with the runs per point. runs: `Results.runs`
+    (status 'failed' runs are left out: they did not train). None when no run diverged."""
+    trained = runs[runs.status.isin(["complete", "diverged"]) & (runs.expansion != "none")]
+    if trained.empty or not (trained.status == "diverged").any():
+        return None
+    settings = sorted(trained.setting.unique())
+    fig, axes = _grid(1, len(settings), "runs that diverged (and stopped), by horizon")
+    for j, setting in enumerate(settings):
+        ax = axes[0, j]
+        lines = trained[trained.setting == setting].groupby(["agent", "expansion", "model",
+                                                             "particles"])
+        for k, ((agent, exp, model, p), g) in enumerate(lines):
+            rate = g.groupby("horizon").status.agg(lambda s: (s == "diverged").mean())
+            n = g.groupby("horizon").size()
+            label = f"{agent.upper()} {ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else "")
+            ax.plot(rate.index, rate.to_numpy(), marker="o", label=f"{label} (n={n.max()})",
+                    color=plt.get_cmap("tab10")(k % 10))
+        _decorate(ax, [setting], "horizon H", "share diverged")
+        ax.set_ylim(-0.05, 1.05)
+    fig.tight_layout()
+    return fig
+
+
 def gradients(frames: dict[str, pd.DataFrame], setting: str, agent: str):
     """Critic and actor gradient mean and std along training (rows), one column per method
     row, one line per H. frames: metric name -> `data.metric_frame` of that metric."""

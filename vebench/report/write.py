@@ -70,6 +70,7 @@ MISSING_BECAUSE = {
     "model_error": "no run with the learned model (suites model-accuracy, diminishing-horizon)",
     "target_variance": "no target-variance results (tv_* metrics; suite target-variance)",
     "discount_ablation": "no setting run at two or more discounts (suite discount-ablation)",
+    "divergence": "no run diverged",
 }
 
 
@@ -100,6 +101,9 @@ def build(res: data.Results, source: str) -> Report:
         add(f"horizon_{agent}", figures.horizon_summary(per_run, agent),
             f"{agent.upper()}: final return and mean return over training against H "
             "(IQM, 95% bootstrap CI)", reasons["horizon"])
+    add("divergence", figures.divergence_rates(res.runs), "share of runs per configuration "
+        "that diverged and stopped, against H (scored by the diverged-run rule: the return of "
+        "the policy each stopped with, held to the end of the budget)", reasons["divergence"])
     add("oracle_vs_learned", figures.oracle_vs_learned(per_run),
         "oracle minus learned model at equal H", reasons["oracle_vs_learned"])
     grads = {m: data.metric_frame(res, m) for m in figures.GRADIENT_METRICS}
