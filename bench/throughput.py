@@ -24,6 +24,7 @@ from pathlib import Path
 import jax
 import jax.numpy as jnp
 
+from vebench.model_schedule import MODEL_SCHEDULES, run_minibatches
 from vebench.spec import RunSpec
 from vebench.train import make_train
 
@@ -61,7 +62,7 @@ def prefilled(trainer, seeds: int):
 def update_rate(env: str, label: str, kw: dict, seeds: int = 1) -> dict:
     """Updates/s of the update program alone, plus its compile time and FLOPs per update."""
     n = UPDATES[env][label]
-    spec = RunSpec(env=env, evals=1, model_pretrain_steps=10, **kw)
+    spec = RunSpec(env=env, evals=1, model_schedule="cpu", **kw)
     trainer = make_train(spec)
     state = prefilled(trainer, seeds)
 
@@ -80,6 +81,23 @@ def update_rate(env: str, label: str, kw: dict, seeds: int = 1) -> dict:
     return {"env": env, "config": label, "seeds": seeds, "batch_size": spec.resolve().batch_size,
             "updates_per_s": n * seeds / seconds, "program_s": seconds, "compile_s": compile_s,
             "flops_per_update": flops}
+
+
+def model_rate(env: str, minibatches: int = 20) -> dict:
+    """Learned-model minibatches/s (one Adam step of the 5-member ensemble on 256 transitions
+    per member) on a prefilled replay, and what each schedule's whole run costs at that rate."""
+    spec = RunSpec(env=env, evals=1, expansion="critic", model="learned", horizon=5,
+                   model_schedule="cpu").resolve()
+    trainer = make_train(spec)
+    state = prefilled(trainer, 1)
+    program = jax.jit(jax.vmap(lambda s: trainer._fit_model(s, minibatches))).lower(state).compile()
+    seconds = _timed(program, state)
+    rate = minibatches / seconds
+    budget = dict(steps=spec.steps, num_envs=spec.num_envs, min_replay=spec.min_replay,
+                  replay_size=spec.replay_size, batch_size=spec.model_batch_size)
+    per_run = {name: run_minibatches(s, **budget) for name, s in MODEL_SCHEDULES.items()}
+    return {"env": env, "minibatches_per_s": rate, "run_minibatches": per_run,
+            "run_model_hours": {k: v / rate / 3600 for k, v in per_run.items()}}
 
 
 def interval_rate(env: str, seeds: int = 1) -> dict:
@@ -115,6 +133,7 @@ def main() -> None:
             r = rows[-1]
             print(f"  {env:18s} {label:16s} {r['updates_per_s']:9.1f} updates/s "
                   f"(compile {r['compile_s']:.0f}s)", flush=True)
+    models = [model_rate(env) for env in args.envs.split(",")]
     eight = update_rate("inverted_pendulum", "SAC H=0", {}, seeds=8)
     one = next(r for r in rows if r["env"] == "inverted_pendulum" and r["config"] == "SAC H=0")
     interval = interval_rate("inverted_pendulum")
@@ -126,6 +145,12 @@ def main() -> None:
     for r in rows:
         print(f"| {r['env']} | {r['config']} | {r['batch_size']} | {r['updates_per_s']:.1f} | "
               f"{r['flops_per_update'] / 1e9:.3f} |")
+    print("\n| env | model minibatches/s | schedule | minibatches per run | model hours per run |")
+    print("|---|---|---|---|---|")
+    for m in models:
+        for name, n in m["run_minibatches"].items():
+            print(f"| {m['env']} | {m['minibatches_per_s']:.1f} | {name} | {n:,} | "
+                  f"{m['run_model_hours'][name]:.2f} |")
     print(f"\nSAC H=0 training interval (collect + update), inverted_pendulum: "
           f"{interval['updates_per_s']:.1f} updates/s")
     ratio = (8 / eight["updates_per_s"]) / (1 / one["updates_per_s"])
@@ -133,7 +158,7 @@ def main() -> None:
           f"{ratio:.2f}x the time of 1 (target <= 4x)")
     print(f"H=0 update: {h0_flops / 1e9:.1f} GFLOP/s; 4096^2 matmul: {peak / 1e9:.1f} GFLOP/s; "
           f"utilisation {h0_flops / peak:.0%} (target >= 50%)")
-    summary = {"device": str(device), "rows": rows, "eight_seeds": eight, "interval": interval,
+    summary = {"device": str(device), "rows": rows, "models": models, "eight_seeds": eight, "interval": interval,
                "matmul_flops": peak, "h0_flops": h0_flops, "eight_vs_one_time_ratio": ratio}
     if args.peer and args.peer.exists():
         peer = json.loads(args.peer.read_text())

@@ -19,9 +19,13 @@ BAD_INPUTS = [
     (["--horizon", "3"], "expansion 'none' needs horizon 0"),
     (["--seeds", "a,b"], "bad seeds 'a,b'"),
     (["--seeds", "1,1"], "bad seeds '1,1'"),
-    (["--backend", "mjx"], "unknown backend 'mjx'"),
-    (["--expansion", "critic", "--model", "oracle", "--horizon", "2", "--backend", "spring"],
-     "the oracle needs backend 'generalized'"),
+    (["--backend", "mjx"], "backend 'mjx' is not available for inverted_pendulum (variant paper); "
+                           "allowed: analytic"),
+    (["--env", "hopper", "--backend", "mjx"], "allowed: generalized, positional, spring"),
+    (["--env", "hopper", "--expansion", "critic", "--model", "oracle", "--horizon", "2",
+      "--backend", "spring"], "the oracle needs backend 'generalized'"),
+    (["--variant", "gym"], "unknown variant 'gym'; allowed: paper, brax"),
+    (["--model-schedule", "fast"], "unknown model_schedule 'fast'; allowed: paper, cpu"),
 ]
 
 

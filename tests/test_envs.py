@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from vebench.dynamics import OracleDynamics
-from vebench.envs import ENV_DEFAULTS, make_env
+from vebench.envs import ENV_DEFAULTS, VARIANTS, default_backend, make_env
 from vebench.envs.core import step_and_reset
 
 STUDY_ENVS = ["inverted_pendulum", "cartpole_swingup", "hopper", "walker2d", "halfcheetah"]
@@ -45,9 +45,10 @@ def _oracle_vs_real(env, key):
                 oracle_physics=jnp.concatenate(env.physics(jax.tree.map(lambda x: x[0], nxt))))
 
 
+@pytest.mark.parametrize("variant", VARIANTS)
 @pytest.mark.parametrize("name", STUDY_ENVS)
-def test_oracle_restore_matches_real_step(name):
-    env = make_env(name)
+def test_oracle_restore_matches_real_step(name, variant):
+    env = make_env(name, variant=variant)
     out = jax.jit(lambda k: _oracle_vs_real(env, k))(jax.random.PRNGKey(3))
     np.testing.assert_allclose(out["restored_obs"], out["state_obs"], **TOLERANCE)
     np.testing.assert_allclose(out["oracle_obs"], out["real_obs"], **TOLERANCE)
@@ -56,17 +57,25 @@ def test_oracle_restore_matches_real_step(name):
     assert bool(out["oracle_term"]) == bool(out["real_term"])
 
 
+@pytest.mark.parametrize("variant", VARIANTS)
 @pytest.mark.parametrize("name", STUDY_ENVS)
-def test_defaults_follow_the_paper_table(name):
+def test_defaults_follow_the_paper_table(name, variant):
     d = ENV_DEFAULTS[name]
-    env = make_env(name)
+    env = make_env(name, variant=variant)
     assert env.action_repeat == d.action_repeat
     assert env.max_episode_steps == d.episode_length // d.action_repeat
-    assert env.backend == d.backend
+    assert env.backend == default_backend(name, variant)
 
 
-def test_termination_function_agrees_with_environment():
-    env = make_env("inverted_pendulum")
+def test_unknown_variant_and_unavailable_backend_are_refused():
+    with pytest.raises(ValueError, match="unknown variant 'gym'; allowed: paper, brax"):
+        make_env("hopper", variant="gym")
+    with pytest.raises(ValueError, match="allowed: analytic"):
+        make_env("inverted_pendulum", variant="paper", backend="spring")
+
+
+def test_brax_termination_function_agrees_with_environment():
+    env = make_env("inverted_pendulum", variant="brax")
     q = jnp.array([0.0, 0.3])  # pole beyond 0.2 rad
     state = env.restore(q, jnp.zeros(2))
     _, _, term = jax.jit(env.step)(state, jnp.zeros(1))
@@ -75,8 +84,8 @@ def test_termination_function_agrees_with_environment():
     assert not bool(env.terminated(upright.obs))
 
 
-def test_hopper_termination_from_observation():
-    env = make_env("hopper")
+def test_brax_hopper_termination_from_observation():
+    env = make_env("hopper", variant="brax")
     fallen = jnp.zeros(env.obs_size).at[0].set(0.5).at[1].set(0.0)       # torso too low
     tilted = jnp.zeros(env.obs_size).at[0].set(1.2).at[1].set(0.3)       # too tilted
     healthy = jnp.zeros(env.obs_size).at[0].set(1.25)

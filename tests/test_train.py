@@ -1,9 +1,10 @@
 """The training program: every agent/expansion/model runs, seeds are vmapped, runs are
 repeatable, divergence is caught per seed, and results are recorded. Uses the cheap point mass."""
 
-import dataclasses
+import math
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -13,7 +14,7 @@ from vebench.spec import RunSpec
 from vebench.train import make_train
 
 TINY = dict(env="point_mass", steps=600, min_replay=256, batch_size=32, evals=2, eval_episodes=4,
-            hidden=(32, 32), model_hidden=(32, 32), model_pretrain_steps=20, profile_phases=False)
+            hidden=(32, 32), model_hidden=(32, 32), model_schedule="cpu", profile_phases=False)
 
 
 @pytest.fixture(scope="module")
@@ -79,10 +80,11 @@ def test_every_method_trains_finitely(kw):
 def test_divergence_is_caught_and_recorded(tmp_path):
     spec = RunSpec(**{**TINY, "critic_lr": 1e12, "actor_lr": 1e12})
     rows = train_and_record(spec, [0], tmp_path)
-    assert rows[0]["status"] == "diverged"
+    assert rows[0]["status"] == "diverged" and rows[0]["diverged_at_step"] > 0
     metrics = results.load_metrics(tmp_path)
     diverged = metrics[metrics.metric == "diverged"].value.to_numpy()
     assert diverged[-1] == 1.0
+    assert metrics.env_step.max() == rows[0]["diverged_at_step"]   # the record stops there
 
 
 def test_train_and_record_writes_tidy_tables(tmp_path, sac_trainer):
@@ -109,3 +111,57 @@ def test_a_failing_run_is_recorded_as_failed(tmp_path, monkeypatch):
     rows = train_and_record(RunSpec(**TINY), [3], tmp_path)
     assert rows[0]["status"] == "failed" and "simulated failure" in rows[0]["error"]
     assert results.load_runs(tmp_path).status.tolist() == ["failed"]
+
+
+def test_critic_loss_is_half_the_mean_over_heads_and_batch():
+    from vebench.agents.actor_critic import critic_regression_loss
+
+    q = jnp.array([[1.0, 2.0], [3.0, 4.0]])      # heads x batch
+    target = jnp.array([0.0, 1.0])
+    # errors 1, 1, 3, 3 -> squares 1, 1, 9, 9 -> mean 5 -> 0.5 * 5
+    assert float(critic_regression_loss(q, target)) == 2.5
+
+
+def test_paper_model_schedule_minibatch_count_equals_the_formula():
+    """200 epochs of pre-training, then floor(N / 256) minibatches after every collection step
+    (N: transitions in the replay), as the authors' `network_model.train`."""
+    spec = RunSpec(**{**TINY, "expansion": "critic", "model": "learned", "horizon": 1,
+                      "model_schedule": "paper"}).resolve()
+    trainer = make_train(spec)
+    res = trainer.train([0])
+    prefill = math.ceil(spec.min_replay / spec.num_envs)                    # 256 rows
+    expected, rows = (prefill * spec.num_envs * 200) // 256, prefill
+    counts = []
+    for _ in range(spec.evals):
+        for _ in range(trainer.iters_per_interval):
+            rows = min(rows + 1, trainer.replay_rows)
+            expected += (rows * spec.num_envs) // 256
+        counts.append(expected)
+    assert res.metrics["model_minibatches"][:, 0].tolist() == counts
+
+
+def test_a_diverged_seed_stops_while_its_sibling_completes(tmp_path, monkeypatch):
+    """Seed 1's critic is made non-finite after the prefill: it diverges at its first update,
+    its record ends there; seed 0 in the same vmapped program trains to the end."""
+    import vebench.experiment as experiment
+
+    trainer = make_train(RunSpec(**TINY))
+    prefill = trainer._program("prefill")
+
+    def poison_second_seed(state):
+        state = prefill(state)
+        critic = jax.tree.map(lambda x: x.at[1].set(jnp.nan), state.agent.critic)
+        return state.replace(agent=state.agent.replace(critic=critic))
+
+    trainer._programs["prefill"] = jax.jit(poison_second_seed)
+    monkeypatch.setattr(experiment, "make_train", lambda spec: trainer)
+    rows = train_and_record(trainer.spec, [0, 1], tmp_path)
+    assert [r["status"] for r in rows] == ["complete", "diverged"]
+    first_update = (trainer.prefill_iters + 1) * trainer.spec.num_envs   # after one collection
+    assert rows[1]["diverged_at_step"] == first_update and rows[0]["diverged_at_step"] is None
+    metrics = results.load_metrics(tmp_path)
+    sibling, stopped = (metrics[metrics.run_id == r["run_id"]] for r in rows)
+    assert sibling.env_step.max() == rows[0]["env_steps"] >= 600
+    assert set(stopped.env_step) == {first_update}
+    assert set(stopped.metric) == {"eval_return", "diverged"}
+    assert np.isfinite(stopped[stopped.metric == "eval_return"].value).all()

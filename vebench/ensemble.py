@@ -70,10 +70,12 @@ class Ensemble:
         return self.net.apply({"params": state.params}, x)
 
     def loss(self, params, state: EnsembleState, obs, action, next_obs, reward):
-        """Gaussian NLL per member, summed over members. Inputs [M, N, ...] (member-major)."""
+        """Gaussian NLL summed over the output dimensions and averaged over members and samples
+        (the authors' reduction), plus the log-variance bound penalty. Inputs [M, N, ...]
+        (member-major)."""
         mean, logvar = self._apply(state.replace(params=params), obs, action)
         target = jnp.concatenate([next_obs - obs, reward[..., None]], axis=-1)
-        nll = ((mean - target) ** 2 * jnp.exp(-logvar) + logvar).mean(axis=(1, 2)).sum()
+        nll = ((mean - target) ** 2 * jnp.exp(-logvar) + logvar).sum(-1).mean()
         bounds = params["max_logvar"].sum() - params["min_logvar"].sum()
         return nll + LOGVAR_BOUND_PENALTY * bounds
 

@@ -49,3 +49,17 @@ MODEL_SCHEDULES = {
                          min_minibatches_per_step=1),
 }
 SCHEDULE_NAMES = tuple(MODEL_SCHEDULES)
+
+
+def run_minibatches(schedule: ModelSchedule, *, steps: int, num_envs: int, min_replay: int,
+                    replay_size: int, batch_size: int) -> int:
+    """Model minibatches of a whole run under `schedule`, with the trainer's budget arithmetic
+    (`vebench.train.Trainer`): prefill ceil(min_replay / E) rows, then one row of E transitions
+    per collection step, the replay capped at replay_size // E rows."""
+    prefill = math.ceil(min_replay / num_envs)
+    iters = max(math.ceil((steps - prefill * num_envs) / num_envs), 1)
+    cap = max(min(replay_size, steps) // num_envs, prefill + 1)
+    total = schedule.pretrain_minibatches(prefill * num_envs, batch_size)
+    for i in range(1, iters + 1):
+        total += schedule.step_minibatches(min(prefill + i, cap) * num_envs, batch_size)
+    return total

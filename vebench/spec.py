@@ -94,7 +94,9 @@ class RunSpec:
                   if getattr(self, f) is None}
         if self.backend is None:
             filled["backend"] = default_backend(self.env, self.variant)
-        spec = plain_at_h0(dataclasses.replace(self, **filled))
+        spec = dataclasses.replace(self, **filled)
+        spec.validate()            # what was asked for, then what will run
+        spec = plain_at_h0(spec)
         spec.validate()
         return spec
 

@@ -60,6 +60,12 @@ def _grad_stats(grads) -> tuple[jax.Array, jax.Array]:
     return mean, jnp.sqrt(var)
 
 
+def critic_regression_loss(q: jax.Array, target: jax.Array) -> jax.Array:
+    """0.5 * the mean over both heads and the batch of (q - target)^2, as the authors' critic
+    loss (`model_based_rl/critic_losses.py`). q [2, B] (the double-Q heads), target [B]."""
+    return 0.5 * jnp.mean((q - target[None]) ** 2)
+
+
 def _gate(ok, new, old):
     """`new` where `ok`, else `old` (a tree select that XLA fuses into the optimiser's loops)."""
     return jax.tree.map(lambda n, o: jnp.where(ok, n, o), new, old)
@@ -180,9 +186,8 @@ class ActorCritic:
             self.critic_target(state, norm, batch, model_params, alpha, target_key))
 
         def critic_loss(params):
-            # 0.5 * the mean over both heads and the batch, as the authors' critic loss.
             q = self.critic_net.apply({"params": params}, norm(first.obs), first.action)
-            return 0.5 * ((q - target[None]) ** 2).mean()
+            return critic_regression_loss(q, target)
 
         def actor_loss(params):
             act = self.act_fn(params, norm)
@@ -213,8 +218,10 @@ class ActorCritic:
             else state.target_policy
         log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
         if self.is_sac:
+            # The authors' temperature loss, alpha * (entropy - target) with alpha = exp(log
+            # alpha): its gradient in log alpha carries the factor alpha.
             alpha_grad = jax.grad(
-                lambda la: -la * (cfg.target_entropy - entropy))(state.log_alpha)
+                lambda la: jnp.exp(la) * (entropy - cfg.target_entropy))(state.log_alpha)
             alpha_update, alpha_opt = self.alpha_optim.update(alpha_grad, state.alpha_opt)
             log_alpha = optax.apply_updates(state.log_alpha, alpha_update)
         new = _gate(ok, AgentState(policy, critic, target_policy, target_critic, policy_opt,

@@ -15,16 +15,24 @@ from flax import struct
 
 
 class MLP(nn.Module):
-    """ReLU MLP: hidden layers of the given sizes, then a linear output of size `out`."""
+    """ReLU MLP: hidden layers of the given sizes, then a linear output of size `out`. Weights
+    fan-in truncated normal (flax's lecun_normal: the authors' VarianceScaling(1, fan_in,
+    truncated_normal)); biases start at `bias` (the authors: 0.1 in actor and critic, 0 in the
+    model)."""
 
     hidden: Sequence[int]
     out: int
+    bias: float = 0.0
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
+        init = nn.initializers.constant(self.bias)
         for width in self.hidden:
-            x = nn.relu(nn.Dense(width)(x))
-        return nn.Dense(self.out)(x)
+            x = nn.relu(nn.Dense(width, bias_init=init)(x))
+        return nn.Dense(self.out, bias_init=init)(x)
+
+
+AGENT_BIAS_INIT = 0.1   # actor and critic biases at initialisation (the authors' value)
 
 
 # Bounds of the pre-tanh log standard deviation. The lower bound also bounds log pi of saturated
@@ -40,7 +48,7 @@ class PolicyNet(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array):
-        out = MLP(self.hidden, 2 * self.action_size)(obs)
+        out = MLP(self.hidden, 2 * self.action_size, AGENT_BIAS_INIT)(obs)
         mean, log_std = jnp.split(out, 2, axis=-1)
         return mean, jnp.clip(log_std, LOG_STD_MIN, LOG_STD_MAX)
 
@@ -54,7 +62,8 @@ class DoubleQ(nn.Module):
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         heads = nn.vmap(MLP, variable_axes={"params": 0}, split_rngs={"params": True},
                         in_axes=None, out_axes=0, axis_size=2)
-        return heads(self.hidden, 1)(jnp.concatenate([obs, action], axis=-1))[..., 0]
+        return heads(self.hidden, 1, AGENT_BIAS_INIT)(
+            jnp.concatenate([obs, action], axis=-1))[..., 0]
 
 
 @struct.dataclass

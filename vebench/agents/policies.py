@@ -1,4 +1,5 @@
-"""Action distributions of SAC (tanh-Gaussian) and DDPG (deterministic tanh with Gaussian noise).
+"""Action distributions of SAC (tanh-Gaussian) and DDPG (deterministic tanh, explored with
+Gaussian noise added before the tanh, as the authors' `model_based_rl/policies.py`).
 
 All functions take the policy head's (mean [..., A], log_std [..., A]) and return per-sample
 scalars summed over the action dimension. Actions live in [-1, 1].
@@ -43,23 +44,19 @@ def deterministic_action(mean):
 
 
 def noisy_action(mean, noise_std: float, key):
-    """DDPG exploration: tanh(mean) + N(0, noise_std^2), clipped to [-1, 1]; and its log-density.
-
-    The log-density is that of the unclipped Gaussian (clipping happens at the boundary only).
-    """
-    center = jnp.tanh(mean)
-    action = center + noise_std * jax.random.normal(key, center.shape)
-    logp = _gaussian_logpdf(action, center, jnp.log(noise_std)).sum(-1)
-    return jnp.clip(action, -1.0, 1.0), logp
+    """DDPG exploration: tanh(mean + N(0, noise_std^2)) (noise before the tanh, so actions stay
+    in [-1, 1] without clipping), and its log-density (a tanh-Gaussian's)."""
+    return tanh_gaussian_sample(mean, jnp.full_like(mean, math.log(noise_std)), key)
 
 
 def smoothed_log_prob(mean, noise_std: float, action):
-    """log-density of `action` under N(tanh(mean), noise_std^2): DDPG's target policy for Retrace.
+    """log-density of `action` under tanh(mean + N(0, noise_std^2)): DDPG's target policy for
+    Retrace.
 
     A deterministic policy has no density, so Retrace's ratio pi/mu uses the policy smoothed by
     the same noise it explores with.
     """
-    return _gaussian_logpdf(action, jnp.tanh(mean), jnp.log(noise_std)).sum(-1)
+    return tanh_gaussian_log_prob(mean, jnp.full_like(mean, math.log(noise_std)), action)
 
 
 def uniform_log_prob(action_size: int) -> float:
