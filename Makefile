@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PEER_VENV := .venv-brax-peer
 
-.PHONY: run test test-fast bench bench-peer clean
+.PHONY: run test lint test-fast bench bench-peer clean
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -20,9 +20,14 @@ run: $(STAMP)
 	$(BIN)/vebench run smoke --scale smoke --out results/smoke
 	$(BIN)/vebench report results/smoke --out reports/smoke
 
-# All tests, the slow learning check included.
-test: $(STAMP)
+# Lint and format checks (ruff, configured in pyproject.toml), then all tests, the slow learning
+# check included.
+test: lint
 	$(BIN)/python -m pytest -q -ra
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 
 # Unit tests only (no learning check).
 test-fast: $(STAMP)

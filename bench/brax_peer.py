@@ -50,6 +50,7 @@ Measurements (all wall clock, time.perf_counter, recorded in progress_fn):
 """
 
 import argparse
+import functools
 import json
 import time
 
@@ -59,8 +60,6 @@ from brax import envs
 from brax.training.agents.sac import networks as sac_networks
 from brax.training.agents.sac import train as sac
 
-import functools
-
 ACTION_REPEAT = 4
 NUM_ENVS = 1
 MIN_REPLAY = 512
@@ -68,86 +67,89 @@ GRAD_UPDATES_PER_STEP = 1
 
 
 def run_seed(seed: int, steps: int, num_evals: int) -> dict:
-  env = envs.get_environment('inverted_pendulum', backend='generalized')
-  log = []  # (perf_counter, step, metrics)
+    env = envs.get_environment("inverted_pendulum", backend="generalized")
+    log = []  # (perf_counter, step, metrics)
 
-  def progress(step, metrics):
-    log.append((time.perf_counter(), int(step), dict(metrics)))
+    def progress(step, metrics):
+        log.append((time.perf_counter(), int(step), dict(metrics)))
 
-  t0 = time.perf_counter()
-  sac.train(
-      environment=env,
-      num_timesteps=steps,
-      episode_length=1000,
-      action_repeat=ACTION_REPEAT,
-      num_envs=NUM_ENVS,
-      num_eval_envs=128,
-      learning_rate=3e-4,
-      discounting=0.95,
-      seed=seed,
-      batch_size=256,
-      num_evals=num_evals,
-      normalize_observations=True,
-      reward_scaling=1.0,
-      tau=0.005,
-      min_replay_size=MIN_REPLAY,
-      max_replay_size=max(steps, 10000),
-      grad_updates_per_step=GRAD_UPDATES_PER_STEP,
-      network_factory=functools.partial(
-          sac_networks.make_sac_networks, hidden_layer_sizes=(256, 256)),
-      progress_fn=progress,
-  )
-  t_end = time.perf_counter()
+    t0 = time.perf_counter()
+    sac.train(
+        environment=env,
+        num_timesteps=steps,
+        episode_length=1000,
+        action_repeat=ACTION_REPEAT,
+        num_envs=NUM_ENVS,
+        num_eval_envs=128,
+        learning_rate=3e-4,
+        discounting=0.95,
+        seed=seed,
+        batch_size=256,
+        num_evals=num_evals,
+        normalize_observations=True,
+        reward_scaling=1.0,
+        tau=0.005,
+        min_replay_size=MIN_REPLAY,
+        max_replay_size=max(steps, 10000),
+        grad_updates_per_step=GRAD_UPDATES_PER_STEP,
+        network_factory=functools.partial(
+            sac_networks.make_sac_networks, hidden_layer_sizes=(256, 256)
+        ),
+        progress_fn=progress,
+    )
+    t_end = time.perf_counter()
 
-  per_agent_step = ACTION_REPEAT * NUM_ENVS
-  prefill_env_steps = -(-MIN_REPLAY // NUM_ENVS) * per_agent_step
+    per_agent_step = ACTION_REPEAT * NUM_ENVS
+    prefill_env_steps = -(-MIN_REPLAY // NUM_ENVS) * per_agent_step
 
-  def updates_at(step):
-    return (step - prefill_env_steps) // per_agent_step * GRAD_UPDATES_PER_STEP
+    def updates_at(step):
+        return (step - prefill_env_steps) // per_agent_step * GRAD_UPDATES_PER_STEP
 
-  train_cbs = [c for c in log if c[1] > 0]
-  first, last = train_cbs[0], train_cbs[-1]
-  upd_after = updates_at(last[1]) - updates_at(first[1])
-  dt = last[0] - first[0]
-  dt_train = (last[2]['training/walltime'] - first[2]['training/walltime'])
-  return {
-      'seed': seed,
-      'final_return': float(last[2]['eval/episode_reward']),
-      'updates': int(updates_at(last[1])),
-      'env_steps': last[1],
-      'wall_s': t_end - t0,
-      'first_cb_s': log[0][0] - t0,
-      'compile_s': first[0] - t0,
-      'updates_per_s': upd_after / dt if dt > 0 else float('nan'),
-      'train_only_updates_per_s':
-          upd_after / dt_train if dt_train > 0 else float('nan'),
-      'jax_version': jax.__version__,
-      'brax_version': brax.__version__,
-  }
+    train_cbs = [c for c in log if c[1] > 0]
+    first, last = train_cbs[0], train_cbs[-1]
+    upd_after = updates_at(last[1]) - updates_at(first[1])
+    dt = last[0] - first[0]
+    dt_train = last[2]["training/walltime"] - first[2]["training/walltime"]
+    return {
+        "seed": seed,
+        "final_return": float(last[2]["eval/episode_reward"]),
+        "updates": int(updates_at(last[1])),
+        "env_steps": last[1],
+        "wall_s": t_end - t0,
+        "first_cb_s": log[0][0] - t0,
+        "compile_s": first[0] - t0,
+        "updates_per_s": upd_after / dt if dt > 0 else float("nan"),
+        "train_only_updates_per_s": upd_after / dt_train if dt_train > 0 else float("nan"),
+        "jax_version": jax.__version__,
+        "brax_version": brax.__version__,
+    }
 
 
 def main():
-  ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-  ap.add_argument('--seeds', default='0,1,2')
-  ap.add_argument('--steps', type=int, default=10000)
-  ap.add_argument('--num-evals', type=int, default=11)
-  ap.add_argument('--json', default=None, help='write results list here')
-  args = ap.parse_args()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--steps", type=int, default=10000)
+    ap.add_argument("--num-evals", type=int, default=11)
+    ap.add_argument("--json", default=None, help="write results list here")
+    args = ap.parse_args()
 
-  results = []
-  for seed in (int(s) for s in args.seeds.split(',') if s.strip()):
-    r = run_seed(seed, args.steps, args.num_evals)
-    results.append(r)
-    print(f"brax-peer seed={r['seed']} final_return={r['final_return']:.1f}"
-          f" updates={r['updates']} wall={r['wall_s']:.1f}s"
-          f" compile={r['compile_s']:.1f}s"
-          f" updates/s={r['updates_per_s']:.1f}"
-          f" (train-only {r['train_only_updates_per_s']:.1f})"
-          f" jax={r['jax_version']} brax={r['brax_version']}", flush=True)
-  if args.json:
-    with open(args.json, 'w') as f:
-      json.dump(results, f, indent=2)
+    results = []
+    for seed in (int(s) for s in args.seeds.split(",") if s.strip()):
+        r = run_seed(seed, args.steps, args.num_evals)
+        results.append(r)
+        print(
+            f"brax-peer seed={r['seed']} final_return={r['final_return']:.1f}"
+            f" updates={r['updates']} wall={r['wall_s']:.1f}s"
+            f" compile={r['compile_s']:.1f}s"
+            f" updates/s={r['updates_per_s']:.1f}"
+            f" (train-only {r['train_only_updates_per_s']:.1f})"
+            f" jax={r['jax_version']} brax={r['brax_version']}",
+            flush=True,
+        )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(results, f, indent=2)
 
 
-if __name__ == '__main__':
-  main()
+if __name__ == "__main__":
+    main()

@@ -36,10 +36,22 @@ CONFIGS = [
     ("AE H=5 oracle", dict(expansion="actor", model="oracle", horizon=5)),
 ]
 # Updates per timed call, per env: enough for ~2-10 s per call on a 2-core CPU.
-UPDATES = {"inverted_pendulum": {"SAC H=0": 400, "Retrace H=5": 200, "CE H=5 oracle": 100,
-                                 "CE H=5 learned": 100, "AE H=5 oracle": 40},
-           "hopper": {"SAC H=0": 200, "Retrace H=5": 100, "CE H=5 oracle": 4,
-                      "CE H=5 learned": 50, "AE H=5 oracle": 2}}
+UPDATES = {
+    "inverted_pendulum": {
+        "SAC H=0": 400,
+        "Retrace H=5": 200,
+        "CE H=5 oracle": 100,
+        "CE H=5 learned": 100,
+        "AE H=5 oracle": 40,
+    },
+    "hopper": {
+        "SAC H=0": 200,
+        "Retrace H=5": 100,
+        "CE H=5 oracle": 4,
+        "CE H=5 learned": 50,
+        "AE H=5 oracle": 2,
+    },
+}
 
 
 def _timed(fn, *args, repeats=2):
@@ -78,26 +90,43 @@ def update_rate(env: str, label: str, kw: dict, seeds: int = 1) -> dict:
     cost = single.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     flops = float(cost.get("flops", float("nan"))) / seeds
-    return {"env": env, "config": label, "seeds": seeds, "batch_size": spec.resolve().batch_size,
-            "updates_per_s": n * seeds / seconds, "program_s": seconds, "compile_s": compile_s,
-            "flops_per_update": flops}
+    return {
+        "env": env,
+        "config": label,
+        "seeds": seeds,
+        "batch_size": spec.resolve().batch_size,
+        "updates_per_s": n * seeds / seconds,
+        "program_s": seconds,
+        "compile_s": compile_s,
+        "flops_per_update": flops,
+    }
 
 
 def model_rate(env: str, minibatches: int = 20) -> dict:
     """Learned-model minibatches/s (one Adam step of the 5-member ensemble on 256 transitions
     per member) on a prefilled replay, and what each schedule's whole run costs at that rate."""
-    spec = RunSpec(env=env, evals=1, expansion="critic", model="learned", horizon=5,
-                   model_schedule="cpu").resolve()
+    spec = RunSpec(
+        env=env, evals=1, expansion="critic", model="learned", horizon=5, model_schedule="cpu"
+    ).resolve()
     trainer = make_train(spec)
     state = prefilled(trainer, 1)
     program = jax.jit(jax.vmap(lambda s: trainer._fit_model(s, minibatches))).lower(state).compile()
     seconds = _timed(program, state)
     rate = minibatches / seconds
-    budget = dict(steps=spec.steps, num_envs=spec.num_envs, min_replay=spec.min_replay,
-                  replay_size=spec.replay_size, batch_size=spec.model_batch_size)
+    budget = dict(
+        steps=spec.steps,
+        num_envs=spec.num_envs,
+        min_replay=spec.min_replay,
+        replay_size=spec.replay_size,
+        batch_size=spec.model_batch_size,
+    )
     per_run = {name: run_minibatches(s, **budget) for name, s in MODEL_SCHEDULES.items()}
-    return {"env": env, "minibatches_per_s": rate, "run_minibatches": per_run,
-            "run_model_hours": {k: v / rate / 3600 for k, v in per_run.items()}}
+    return {
+        "env": env,
+        "minibatches_per_s": rate,
+        "run_minibatches": per_run,
+        "run_model_hours": {k: v / rate / 3600 for k, v in per_run.items()},
+    }
 
 
 def interval_rate(env: str, seeds: int = 1) -> dict:
@@ -105,17 +134,24 @@ def interval_rate(env: str, seeds: int = 1) -> dict:
     spec = RunSpec(env=env, evals=10)
     trainer = make_train(spec)
     state = prefilled(trainer, seeds)
-    program = jax.jit(jax.vmap(trainer._interval)).lower(state).compile()
-    seconds = _timed(lambda s: program(s)[0], state)
-    updates = trainer.iters_per_interval * spec.resolve().num_envs
-    return {"env": env, "config": "SAC H=0 training interval", "seeds": seeds,
-            "updates_per_s": updates * seeds / seconds, "program_s": seconds}
+    iterations = jnp.int32(trainer.interval_iters[0])
+    program = jax.jit(jax.vmap(trainer._interval, in_axes=(0, None)))
+    program = program.lower(state, iterations).compile()
+    seconds = _timed(lambda s: program(s, iterations)[0], state)
+    updates = trainer.interval_iters[0] * spec.resolve().num_envs
+    return {
+        "env": env,
+        "config": "SAC H=0 training interval",
+        "seeds": seeds,
+        "updates_per_s": updates * seeds / seconds,
+        "program_s": seconds,
+    }
 
 
 def matmul_flops(n: int = 4096) -> float:
     a = jax.random.normal(jax.random.PRNGKey(0), (n, n), jnp.float32)
     f = jax.jit(lambda a: a @ a)
-    return 2 * n ** 3 / _timed(f, a, repeats=3)
+    return 2 * n**3 / _timed(f, a, repeats=3)
 
 
 def main() -> None:
@@ -131,8 +167,11 @@ def main() -> None:
         for label, kw in CONFIGS:
             rows.append(update_rate(env, label, kw))
             r = rows[-1]
-            print(f"  {env:18s} {label:16s} {r['updates_per_s']:9.1f} updates/s "
-                  f"(compile {r['compile_s']:.0f}s)", flush=True)
+            print(
+                f"  {env:18s} {label:16s} {r['updates_per_s']:9.1f} updates/s "
+                f"(compile {r['compile_s']:.0f}s)",
+                flush=True,
+            )
     models = [model_rate(env) for env in args.envs.split(",")]
     eight = update_rate("inverted_pendulum", "SAC H=0", {}, seeds=8)
     one = next(r for r in rows if r["env"] == "inverted_pendulum" and r["config"] == "SAC H=0")
@@ -143,34 +182,56 @@ def main() -> None:
     print("\n| env | config | batch | updates/s | GFLOP/update |")
     print("|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['env']} | {r['config']} | {r['batch_size']} | {r['updates_per_s']:.1f} | "
-              f"{r['flops_per_update'] / 1e9:.3f} |")
+        print(
+            f"| {r['env']} | {r['config']} | {r['batch_size']} | {r['updates_per_s']:.1f} | "
+            f"{r['flops_per_update'] / 1e9:.3f} |"
+        )
     print("\n| env | model minibatches/s | schedule | minibatches per run | model hours per run |")
     print("|---|---|---|---|---|")
     for m in models:
         for name, n in m["run_minibatches"].items():
-            print(f"| {m['env']} | {m['minibatches_per_s']:.1f} | {name} | {n:,} | "
-                  f"{m['run_model_hours'][name]:.2f} |")
-    print(f"\nSAC H=0 training interval (collect + update), inverted_pendulum: "
-          f"{interval['updates_per_s']:.1f} updates/s")
+            print(
+                f"| {m['env']} | {m['minibatches_per_s']:.1f} | {name} | {n:,} | "
+                f"{m['run_model_hours'][name]:.2f} |"
+            )
+    print(
+        f"\nSAC H=0 training interval (collect + update), inverted_pendulum: "
+        f"{interval['updates_per_s']:.1f} updates/s"
+    )
     ratio = (8 / eight["updates_per_s"]) / (1 / one["updates_per_s"])
-    print(f"8 vmapped seeds: {eight['updates_per_s']:.1f} seed-updates/s; time of 8 seeds = "
-          f"{ratio:.2f}x the time of 1 (target <= 4x)")
-    print(f"H=0 update: {h0_flops / 1e9:.1f} GFLOP/s; 4096^2 matmul: {peak / 1e9:.1f} GFLOP/s; "
-          f"utilisation {h0_flops / peak:.0%} (target >= 50%)")
-    summary = {"device": str(device), "rows": rows, "models": models, "eight_seeds": eight, "interval": interval,
-               "matmul_flops": peak, "h0_flops": h0_flops, "eight_vs_one_time_ratio": ratio}
+    print(
+        f"8 vmapped seeds: {eight['updates_per_s']:.1f} seed-updates/s; time of 8 seeds = "
+        f"{ratio:.2f}x the time of 1 (target <= 4x)"
+    )
+    print(
+        f"H=0 update: {h0_flops / 1e9:.1f} GFLOP/s; 4096^2 matmul: {peak / 1e9:.1f} GFLOP/s; "
+        f"utilisation {h0_flops / peak:.0%} (target >= 50%)"
+    )
+    summary = {
+        "device": str(device),
+        "rows": rows,
+        "models": models,
+        "eight_seeds": eight,
+        "interval": interval,
+        "matmul_flops": peak,
+        "h0_flops": h0_flops,
+        "eight_vs_one_time_ratio": ratio,
+    }
     if args.peer and args.peer.exists():
         peer = json.loads(args.peer.read_text())
         print("\nbrax 0.14 SAC trainer (separate venv, same settings), inverted_pendulum:")
         for p in peer:
-            print(f"  seed {p['seed']}: {p.get('train_only_updates_per_s', p['updates_per_s']):.1f}"
-                  f" updates/s (training only), final return {p['final_return']:.1f}, "
-                  f"compile {p['compile_s']:.0f}s")
+            print(
+                f"  seed {p['seed']}: {p.get('train_only_updates_per_s', p['updates_per_s']):.1f}"
+                f" updates/s (training only), final return {p['final_return']:.1f}, "
+                f"compile {p['compile_s']:.0f}s"
+            )
         brax_rate = sorted(p.get("train_only_updates_per_s", p["updates_per_s"]) for p in peer)
         brax_median = brax_rate[len(brax_rate) // 2]
-        print(f"vebench SAC H=0 / brax: update {one['updates_per_s'] / brax_median:.2f}x, "
-              f"training interval {interval['updates_per_s'] / brax_median:.2f}x (target >= 2x)")
+        print(
+            f"vebench SAC H=0 / brax: update {one['updates_per_s'] / brax_median:.2f}x, "
+            f"training interval {interval['updates_per_s'] / brax_median:.2f}x (target >= 2x)"
+        )
         summary["peer"] = peer
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(summary, indent=2, default=str))

@@ -16,7 +16,7 @@ def _linear_system(key, n):
     s = jax.random.uniform(k1, (n, 2), minval=-1, maxval=1)
     a = jax.random.uniform(k2, (n, 1), minval=-1, maxval=1)
     nxt = s + 0.1 * jnp.stack([s[:, 1], -s[:, 0]], -1) + 0.05 * a
-    return s, a, nxt, -s[:, 0] ** 2
+    return s, a, nxt, -(s[:, 0] ** 2)
 
 
 def test_ensemble_fits_a_known_system():
@@ -31,7 +31,8 @@ def test_ensemble_fits_a_known_system():
         def step(state, key):
             idx = jax.random.randint(key, (5, 256), 0, s.shape[0])
             return ens.update(state, s[idx], a[idx], nxt[idx], r[idx])
-        return jax.lax.scan(step, state, jax.random.split(key, 1500))
+
+        return jax.lax.scan(step, state, jax.random.split(key, 3000))
 
     state, losses = train(state, jax.random.PRNGKey(3))
     after = float(ens.one_step_error(state, test[0], test[1], test[2]))
@@ -66,7 +67,7 @@ def test_oracle_rollout_is_differentiable_in_the_actions():
     def total_reward(scale):
         act = lambda obs, key: (jnp.tanh(scale * obs[:, :1]), jnp.zeros(obs.shape[0]))
         roll = rollout(oracle, None, act, s0.obs, q, qd, 3, jax.random.PRNGKey(1))
-        return (roll.reward.sum() + roll.last_obs.sum())
+        return roll.reward.sum() + roll.last_obs.sum()
 
     g = jax.jit(jax.grad(total_reward))(1.0)
     assert np.isfinite(g) and abs(float(g)) > 0

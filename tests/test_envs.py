@@ -30,19 +30,25 @@ def _oracle_vs_real(env, key):
         return nxt, None
 
     state = jax.lax.scan(warmup, env.reset(reset_key), jax.random.split(act_key, 5))[0]
-    action = jax.random.uniform(jax.random.fold_in(key, 1), (env.action_size,), minval=-1,
-                                maxval=1)
+    action = jax.random.uniform(jax.random.fold_in(key, 1), (env.action_size,), minval=-1, maxval=1)
     real, real_reward, real_term = env.step(state, action)
     oracle = OracleDynamics(env)
     q, qd = env.physics(state)
     carry = oracle.start(None, state.obs[None], q[None], qd[None])
     nxt, obs, reward, term = oracle.step(None, carry, action[None], key)
     restored_obs = env.restore(q, qd).obs
-    return dict(state_obs=state.obs, restored_obs=restored_obs, real_obs=real.obs,
-                oracle_obs=obs[0], real_reward=real_reward, oracle_reward=reward[0],
-                real_term=real_term, oracle_term=term[0],
-                real_physics=jnp.concatenate(env.physics(real)),
-                oracle_physics=jnp.concatenate(env.physics(jax.tree.map(lambda x: x[0], nxt))))
+    return dict(
+        state_obs=state.obs,
+        restored_obs=restored_obs,
+        real_obs=real.obs,
+        oracle_obs=obs[0],
+        real_reward=real_reward,
+        oracle_reward=reward[0],
+        real_term=real_term,
+        oracle_term=term[0],
+        real_physics=jnp.concatenate(env.physics(real)),
+        oracle_physics=jnp.concatenate(env.physics(jax.tree.map(lambda x: x[0], nxt))),
+    )
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -86,8 +92,8 @@ def test_brax_termination_function_agrees_with_environment():
 
 def test_brax_hopper_termination_from_observation():
     env = make_env("hopper", variant="brax")
-    fallen = jnp.zeros(env.obs_size).at[0].set(0.5).at[1].set(0.0)       # torso too low
-    tilted = jnp.zeros(env.obs_size).at[0].set(1.2).at[1].set(0.3)       # too tilted
+    fallen = jnp.zeros(env.obs_size).at[0].set(0.5).at[1].set(0.0)  # torso too low
+    tilted = jnp.zeros(env.obs_size).at[0].set(1.2).at[1].set(0.3)  # too tilted
     healthy = jnp.zeros(env.obs_size).at[0].set(1.25)
     assert env.terminated(jnp.stack([fallen, tilted, healthy])).tolist() == [True, True, False]
 
@@ -103,5 +109,5 @@ def test_step_and_reset_keeps_true_successor_and_truncates():
         flags.append(bool(tr.truncated))
         np.testing.assert_allclose(tr.obs, before.obs)
     assert flags == [False, False, True]
-    assert int(state.t) == 0           # reset after the time limit
+    assert int(state.t) == 0  # reset after the time limit
     assert not np.allclose(tr.next_obs, state.obs)  # stored successor is not the reset obs

@@ -12,9 +12,19 @@ def _row(t, envs=3):
     """A row whose reward encodes (time t, env e) as 10 * t + e."""
     e = jnp.arange(envs, dtype=jnp.float32)
     z = jnp.zeros((envs, 1))
-    return Transition(obs=z, action=z, reward=10.0 * t + e, next_obs=z,
-                      terminated=jnp.zeros(envs, bool), truncated=jnp.zeros(envs, bool),
-                      q=z, qd=z, next_q=z, next_qd=z, behaviour_logp=jnp.zeros(envs))
+    return Transition(
+        obs=z,
+        action=z,
+        reward=10.0 * t + e,
+        next_obs=z,
+        terminated=jnp.zeros(envs, bool),
+        truncated=jnp.zeros(envs, bool),
+        q=z,
+        qd=z,
+        next_q=z,
+        next_qd=z,
+        behaviour_logp=jnp.zeros(envs),
+    )
 
 
 def _filled(rows, writes):
@@ -25,14 +35,14 @@ def _filled(rows, writes):
 
 
 def test_windows_are_consecutive_and_of_one_env_across_the_wrap():
-    buf = _filled(rows=8, writes=13)          # wrapped: holds times 5..12
+    buf = _filled(rows=8, writes=13)  # wrapped: holds times 5..12
     assert int(buf.size) == 8 and int(buf.ptr) == 5
     w = rb.sample_windows(buf, jax.random.PRNGKey(0), 512, 4).reward
     t, e = np.asarray(w) // 10, np.asarray(w) % 10
-    assert np.all(np.diff(t, axis=1) == 1)     # chronological, no jump over the write pointer
-    assert np.all(e == e[:, :1])               # one environment per window
+    assert np.all(np.diff(t, axis=1) == 1)  # chronological, no jump over the write pointer
+    assert np.all(e == e[:, :1])  # one environment per window
     assert t.min() == 5 and t.max() == 12
-    assert set(t[:, 0]) == {5, 6, 7, 8, 9}     # every valid start is drawn
+    assert set(t[:, 0]) == {5, 6, 7, 8, 9}  # every valid start is drawn
 
 
 def test_sample_before_wrap_only_returns_written_rows():

@@ -20,9 +20,13 @@ from vebench.train import TrainResult
 
 SEEDS = (0, 1, 2, 3, 4)
 HORIZONS = (0, 1, 3, 5, 10)
-STEPS = np.array([1000, 2000, 3000, 4000])        # evaluation points
-PROV = {"git_commit": "abc123", "versions": '{"jax": "0.10.2"}', "device": "cpu:cpu",
-        "host_cpu": "x86_64"}
+STEPS = np.array([1000, 2000, 3000, 4000])  # evaluation points
+PROV = {
+    "git_commit": "abc123",
+    "versions": '{"jax": "0.10.2"}',
+    "device": "cpu:cpu",
+    "host_cpu": "x86_64",
+}
 
 
 def wall(spec: RunSpec) -> float:
@@ -30,37 +34,58 @@ def wall(spec: RunSpec) -> float:
     return 100.0 + 10.0 * spec.horizon
 
 
-def add_group(out, spec: RunSpec, final_of_seed, diverged_seed=None, extra=None) -> None:
+def add_group(
+    out, spec: RunSpec, final_of_seed, diverged_seed=None, extra=None, wall_s=None
+) -> None:
     """Write one seed group through the store. Each run's learning curve rises linearly to its
     final return; `extra` adds metrics: name -> value(seed, step index)."""
     spec = spec.resolve()
     finals = np.array([final_of_seed(s) for s in SEEDS])
     ramp = (np.arange(1, len(STEPS) + 1) / len(STEPS))[:, None]
-    metrics = {"env_steps": np.repeat(STEPS[:, None], len(SEEDS), 1).astype(float),
-               "eval_return": ramp * finals[None], "diverged": np.zeros((len(STEPS), len(SEEDS))),
-               "critic_grad_mean": np.full((len(STEPS), len(SEEDS)), 0.1 * (1 + spec.horizon)),
-               "critic_grad_std": np.ones((len(STEPS), len(SEEDS))),
-               "actor_grad_mean": np.zeros((len(STEPS), len(SEEDS))),
-               "actor_grad_std": np.ones((len(STEPS), len(SEEDS))),
-               # the learned model's error shrinks along training; NaN without one (as recorded)
-               "model_error": (np.full((len(STEPS), len(SEEDS)), np.nan) if spec.model != "learned"
-                               else np.linspace(1.0, 0.1, len(STEPS))[:, None].repeat(len(SEEDS), 1)),
-               "model_error_h": (np.full((len(STEPS), len(SEEDS)), np.nan) if spec.model != "learned"
-                                 else np.full((len(STEPS), len(SEEDS)), 0.5 * (1 + spec.horizon)))}
-    if diverged_seed is not None:
+    metrics = {
+        "env_steps": np.repeat(STEPS[:, None], len(SEEDS), 1).astype(float),
+        "eval_return": ramp * finals[None],
+        "diverged": np.zeros((len(STEPS), len(SEEDS))),
+        "diverged_step": np.full((len(STEPS), len(SEEDS)), -1.0),
+        "critic_grad_mean": np.full((len(STEPS), len(SEEDS)), 0.1 * (1 + spec.horizon)),
+        "critic_grad_std": np.ones((len(STEPS), len(SEEDS))),
+        "actor_grad_mean": np.zeros((len(STEPS), len(SEEDS))),
+        "actor_grad_std": np.ones((len(STEPS), len(SEEDS))),
+        # the learned model's error shrinks along training; NaN without one (as recorded)
+        "model_error": (
+            np.full((len(STEPS), len(SEEDS)), np.nan)
+            if spec.model != "learned"
+            else np.linspace(1.0, 0.1, len(STEPS))[:, None].repeat(len(SEEDS), 1)
+        ),
+        "model_error_h": (
+            np.full((len(STEPS), len(SEEDS)), np.nan)
+            if spec.model != "learned"
+            else np.full((len(STEPS), len(SEEDS)), 0.5 * (1 + spec.horizon))
+        ),
+    }
+    if diverged_seed is not None:  # diverges in the last interval, one step after the one before
         metrics["diverged"][-1, SEEDS.index(diverged_seed)] = 1.0
+        metrics["diverged_step"][-1, SEEDS.index(diverged_seed)] = STEPS[-2] + 1
     for name, fn in (extra or {}).items():
         metrics[name] = np.array([[fn(s, i) for s in SEEDS] for i in range(len(STEPS))], float)
-    result = TrainResult(list(SEEDS), metrics, compile_s=20.0, phase_s={"train": wall(spec) - 20})
-    rows = run_rows(spec, list(SEEDS), result, started="2026-12-14T00:00:00+00:00",
-                    wall_s=wall(spec), prov=PROV, tags={"suite": "synthetic", "scale": "test"})
+    wall_s = wall(spec) if wall_s is None else wall_s
+    result = TrainResult(list(SEEDS), metrics, compile_s=20.0, phase_s={"train": wall_s - 20})
+    rows = run_rows(
+        spec,
+        list(SEEDS),
+        result,
+        started="2026-12-14T00:00:00+00:00",
+        wall_s=wall_s,
+        prov=PROV,
+        tags={"suite": "synthetic", "scale": "test"},
+    )
     tidy = tidy_metrics(result, [r["run_id"] for r in rows])
     for row in rows:
         results.write_run(out, row, tidy[tidy.run_id == row["run_id"]])
 
 
 def noise(seed: int) -> float:
-    return 4.0 * (seed - 2)   # +-8 around the mean: a tight but real spread over seeds
+    return 4.0 * (seed - 2)  # +-8 around the mean: a tight but real spread over seeds
 
 
 def build_world(out, holds: bool) -> None:
@@ -68,7 +93,7 @@ def build_world(out, holds: bool) -> None:
     analysis. holds=True: the paper's conclusions by construction; False: each one reversed."""
     env = "inverted_pendulum"
 
-    def ce(h):       # saturating (gains shrink) vs convex (gains grow)
+    def ce(h):  # saturating (gains shrink) vs convex (gains grow)
         return 500 + 400 * (1 - math.exp(-h / 2)) if holds else 200 + 6 * h * h
 
     for agent in ("sac", "ddpg"):
@@ -76,31 +101,71 @@ def build_world(out, holds: bool) -> None:
         for h in HORIZONS[1:]:
             base = ce(h)
             spec = lambda **kw: RunSpec(env=env, agent=agent, horizon=h, **kw)  # noqa: E731
-            add_group(out, spec(expansion="critic", model="oracle"),
-                      lambda s: base + noise(s), diverged_seed=4 if h == 5 else None)
-            add_group(out, spec(expansion="critic", model="learned"),
-                      lambda s: base - (10 if holds else 200) + noise(s))
-            add_group(out, spec(expansion="retrace"),
-                      lambda s: base + (5 if holds else -400) + noise(s))
-            ae = 800 - 20 * h if holds else 300 + 40 * h    # degrades vs improves with H
-            add_group(out, spec(expansion="actor", model="oracle"), lambda s: ae + noise(s))
-            add_group(out, spec(expansion="actor", model="learned"),
-                      lambda s: ae - (5 if holds else 200) + noise(s))
+            # CE's model rollouts cost time (or, reversed, Retrace is the slow one).
+            ce_wall, retrace_wall = (100 + 50 * h, 100 + 5 * h) if holds else (100, 100 + 50 * h)
+            add_group(
+                out,
+                spec(expansion="critic", model="oracle"),
+                lambda s: base + noise(s),
+                diverged_seed=4 if h == 5 else None,
+                wall_s=ce_wall,
+            )
+            add_group(
+                out,
+                spec(expansion="critic", model="learned"),
+                lambda s: base - (10 if holds else 200) + noise(s),
+                wall_s=ce_wall,
+            )
+            add_group(
+                out,
+                spec(expansion="retrace"),
+                lambda s: base + (5 if holds else -400) + noise(s),
+                wall_s=retrace_wall,
+            )
+            ae = 800 - 20 * h if holds else 300 + 40 * h  # degrades vs improves with H
+            # AE's actor-gradient spread grows with H, its critic's stays flat (or reversed).
+            grads = {
+                "actor_grad_std": lambda s, i: (
+                    math.exp((0.3 if holds else -0.3) * h) * (1 + 0.05 * s)
+                ),
+                "critic_grad_std": lambda s, i: (
+                    (1.0 if holds else math.exp(0.5 * h)) * (1 + 0.05 * s)
+                ),
+            }
+            add_group(
+                out, spec(expansion="actor", model="oracle"), lambda s: ae + noise(s), extra=grads
+            )
+            add_group(
+                out,
+                spec(expansion="actor", model="learned"),
+                lambda s: ae - (5 if holds else 200) + noise(s),
+                extra=grads,
+            )
             if agent == "sac":
-                add_group(out, spec(expansion="critic", model="oracle", particles=30),
-                          lambda s: base + (3 if holds else 300) + noise(s))
+                add_group(
+                    out,
+                    spec(expansion="critic", model="oracle", particles=30),
+                    lambda s: base + (3 if holds else 300) + noise(s),
+                )
 
-    def var(h):      # target variance grows with H (or shrinks), mean flat (or moving)
+    def var(h):  # target variance grows with H (or shrinks), mean flat (or moving)
         return 0.1 * (1 + h) if holds else 1.0 / (1 + h)
 
     extra = {}
     for h in HORIZONS:
         extra[f"tv_target_var_h{h}"] = lambda s, i, h=h: var(h) * (1 + 0.05 * s)
-        extra[f"tv_target_mean_h{h}"] = lambda s, i, h=h: (50 + 0.1 * h if holds else
-                                                          50 + 10 * h) + 0.01 * s
-        extra[f"tv_wasserstein_h{h}"] = lambda s, i, h=h: 5.0 / (1 + h) + 0.01 * i
-    add_group(out, RunSpec(env=env, tv_horizons=HORIZONS, tv_particles=8, tv_samples=16,
-                           tv_mc_steps=30), lambda s: 700 + noise(s), extra=extra)
+        extra[f"tv_target_mean_h{h}"] = lambda s, i, h=h: (
+            (50 + 0.1 * h if holds else 50 + 10 * h) + 0.01 * s
+        )
+        extra[f"tv_wasserstein_h{h}"] = lambda s, i, h=h: (
+            (5.0 / (1 + h) if holds else 0.5 * (1 + h)) + 0.01 * i + 0.02 * s
+        )
+    add_group(
+        out,
+        RunSpec(env=env, tv_horizons=HORIZONS, tv_particles=8, tv_samples=16, tv_mc_steps=30),
+        lambda s: 700 + noise(s),
+        extra=extra,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -108,17 +173,21 @@ def worlds(tmp_path_factory):
     root = tmp_path_factory.mktemp("worlds")
     build_world(root / "holds" / "store", holds=True)
     build_world(root / "reversed", holds=False)
-    return {"holds": data.load(root / "holds"), "reversed": data.load(root / "reversed"),
-            "root": root}
+    return {
+        "holds": data.load(root / "holds"),
+        "reversed": data.load(root / "reversed"),
+        "root": root,
+    }
 
 
 def verdicts(res) -> dict[tuple[int, str], str]:
     table = claims.table(claims.all_cells(data.per_run(res), res.metrics))
-    return dict(zip(zip(table.claim, table.score), table.verdict))
+    return dict(zip(zip(table.claim, table.score, strict=True), table.verdict, strict=True))
 
 
-ROWS = [(i, score) for i in range(1, 7) for score in claims.SCORES.values()] + \
-    [(7, claims.TARGET_SCORE)]
+ROWS = [(i, score) for i in range(1, 7) for score in claims.SCORES.values()] + [
+    (number, score) for number, score in claims.DIAGNOSTIC_CLAIMS.items()
+]
 
 
 def test_claims_find_the_papers_conclusions_where_they_hold(worlds):
@@ -131,22 +200,30 @@ def test_claims_find_them_reversed_where_they_do_not(worlds):
 
 
 def test_claim_cells_hold_the_hand_worked_statistics(worlds):
-    cells = claims.cells_table(claims.all_cells(data.per_run(worlds["holds"]),
-                                                worlds["holds"].metrics))
+    cells = claims.cells_table(
+        claims.all_cells(data.per_run(worlds["holds"]), worlds["holds"].metrics)
+    )
     cells = cells[cells.score.isin(["final return", claims.TARGET_SCORE])]
     one = cells[(cells.claim == 1) & cells["where"].str.contains("SAC CE learned")].iloc[0]
     # gain per step H 0->1 minus H 1->10 of 500 + 400 (1 - exp(-H/2)) (learned: -10 for H > 0;
     # the seed noise is symmetric, so the IQMs are the noiseless values).
-    s0, s1, s10 = 500 - 0, 500 + 400 * (1 - math.exp(-0.5)) - 10, 500 + 400 * (1 - math.exp(-5)) - 10
-    assert one.estimate == pytest.approx((s1 - s0) / 1 - (s10 - s1) / 9)
+    s0, s1, s10 = (
+        500 - 0,
+        500 + 400 * (1 - math.exp(-0.5)) - 10,
+        500 + 400 * (1 - math.exp(-5)) - 10,
+    )
+    s3, s5 = (500 + 400 * (1 - math.exp(-h / 2)) - 10 for h in (3, 5))
+    later = [(s3 - s1) / 2, (s5 - s3) / 2, (s10 - s5) / 5]  # the gains per step after H = 1
+    assert one.estimate == pytest.approx((s1 - s0) / 1 - sum(later) / 3)
     two = cells[(cells.claim == 2) & cells["where"].str.contains("SAC CE oracle H=3")].iloc[0]
     assert two.estimate == pytest.approx(10.0) and two.verdict == "supported"
-    assert "margin 90" in two.statistic                      # 10% of the best IQM, 900.0
+    assert "margin 90" in two.statistic  # 10% of the best IQM, 900.0
     four = cells[(cells.claim == 4) & cells["where"].str.contains("SAC AE oracle")].iloc[0]
     assert four.estimate == pytest.approx((800 - 200) - (800 - 20))
     # On the AUC score: a curve rising linearly from f/4 to f has mean (f/4 + f) / 2 = 5f/8.
-    auc = claims.cells_table(claims.all_cells(data.per_run(worlds["holds"]),
-                                              worlds["holds"].metrics))
+    auc = claims.cells_table(
+        claims.all_cells(data.per_run(worlds["holds"]), worlds["holds"].metrics)
+    )
     four_auc = auc[(auc.claim == 4) & (auc.score == "mean return over training")].iloc[0]
     assert four_auc.estimate == pytest.approx(5 / 8 * ((800 - 200) - (800 - 20)))
 
@@ -158,7 +235,7 @@ def test_not_enough_data_is_said_not_guessed(tmp_path):
 
 
 def test_statistics_against_hand_worked_numbers():
-    assert stats.iqm(np.array([1.0, 2, 3, 4, 100])) == 3.0       # trims one of five each side
+    assert stats.iqm(np.array([1.0, 2, 3, 4, 100])) == 3.0  # trims one of five each side
     assert stats.iqm(np.array([1.0, 2, 4])) == pytest.approx(7 / 3)  # < 4 values: the mean
     est = stats.iqm_ci(np.array([10.0, 10.0, 10.0]))
     assert (est.value, est.lo, est.hi) == (10.0, 10.0, 10.0)
@@ -172,12 +249,22 @@ def test_learning_curves_have_a_panel_per_method_and_a_line_per_horizon(worlds):
     curves = data.metric_frame(worlds["holds"], "eval_return")
     fig = figures.learning_curves(curves, "sac")
     titles = [ax.get_title().split("\n")[0] for ax in fig.axes]
-    assert titles == ["SAC CE oracle", "SAC CE learned", "SAC Retrace", "SAC AE oracle",
-                      "SAC AE learned"]
+    assert titles == [
+        "SAC CE oracle",
+        "SAC CE learned",
+        "SAC Retrace",
+        "SAC AE oracle",
+        "SAC AE learned",
+    ]
     labels = [line.get_label() for line in fig.axes[0].lines]
-    assert [lab for lab in labels if "(n=" in lab] == \
-        ["H=0 (n=5)", "H=1 (n=5)", "H=3 (n=5)", "H=5 (n=4)", "H=10 (n=5)"]
-    assert "H=5 diverged" in labels                    # the diverged run, drawn on its own
+    assert [lab for lab in labels if "(n=" in lab] == [
+        "H=0 (n=5)",
+        "H=1 (n=5)",
+        "H=3 (n=5)",
+        "H=5 (n=4)",
+        "H=10 (n=5)",
+    ]
+    assert "H=5 diverged" in labels  # the diverged run, drawn on its own
     particles = figures.learning_curves(curves, "sac", many_particles=True)
     assert [ax.get_title().split("\n")[0] for ax in particles.axes] == ["SAC CE oracle P=30"]
     assert figures.learning_curves(curves, "ddpg", many_particles=True) is None
@@ -186,29 +273,54 @@ def test_learning_curves_have_a_panel_per_method_and_a_line_per_horizon(worlds):
 def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
     rep = write.build(worlds["holds"], "holds")
     assert set(rep.figures) == {
-        "learning_curves_sac", "learning_curves_sac_particles", "learning_curves_ddpg",
-        "horizon_sac", "horizon_ddpg", "oracle_vs_learned", "gradients_sac_inverted_pendulum",
-        "gradients_ddpg_inverted_pendulum", "target_variance", "model_error"}
-    assert rep.missing == ["discount_ablation: no setting run at two or more discounts "
-                           "(suite discount-ablation)"]
+        "learning_curves_sac",
+        "learning_curves_sac_particles",
+        "learning_curves_ddpg",
+        "horizon_sac",
+        "horizon_ddpg",
+        "oracle_vs_learned",
+        "gradients_sac_inverted_pendulum",
+        "gradients_ddpg_inverted_pendulum",
+        "target_variance",
+        "model_error",
+        "divergence",
+    }
+    assert rep.missing == [
+        "discount_ablation: no setting run at two or more discounts (suite discount-ablation)"
+    ]
     horizon = rep.figures["horizon_sac"][0]
-    assert len(horizon.axes) == 2                      # final return, AUC
+    assert len(horizon.axes) == 2  # final return, AUC
     legend = [t.get_text() for t in horizon.axes[0].get_legend().get_texts()]
-    assert legend == ["CE oracle", "CE learned", "Retrace", "AE oracle", "AE learned",
-                      "CE oracle P=30"]
+    assert legend == [
+        "CE oracle",
+        "CE learned",
+        "Retrace",
+        "AE oracle",
+        "AE learned",
+        "CE oracle P=30",
+    ]
     tv = rep.figures["target_variance"][0]
-    assert [ax.get_title().split("\n")[0] for ax in tv.axes] == \
-        ["evaluation return", "Wasserstein distance", "target mean", "target variance"]
+    assert [ax.get_title().split("\n")[0] for ax in tv.axes] == [
+        "evaluation return",
+        "Wasserstein distance",
+        "target mean",
+        "target variance",
+    ]
     assert [ln.get_label() for ln in tv.axes[3].lines] == [f"H={h} (n=5)" for h in HORIZONS]
     errors = rep.figures["model_error"][0]
-    assert len(errors.axes) == 2 * 4             # 2 errors x (SAC, DDPG) x (CE, AE) learned
-    assert [ln.get_label() for ln in errors.axes[0].lines] == \
-        [f"H={h} (n=5)" for h in HORIZONS[1:]]
+    assert len(errors.axes) == 2 * 4  # 2 errors x (SAC, DDPG) x (CE, AE) learned
+    assert [ln.get_label() for ln in errors.axes[0].lines] == [f"H={h} (n=5)" for h in HORIZONS[1:]]
     page = write.write(rep, tmp_path / "report")
     files = {p.name for p in (tmp_path / "report").iterdir()}
     assert {f"{name}.png" for name in rep.figures} <= files
-    assert {"claims.csv", "summary.csv", "time_table.csv", "provenance.csv", "report.md",
-            "index.html"} <= files
+    assert {
+        "claims.csv",
+        "summary.csv",
+        "time_table.csv",
+        "provenance.csv",
+        "report.md",
+        "index.html",
+    } <= files
     html = page.read_text()
     assert html.count("data:image/png;base64,") == len(rep.figures) and "abc123" in html
 
@@ -216,25 +328,34 @@ def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
 def test_discount_ablation_figure(tmp_path):
     for d in (0.9, 0.99):
         add_group(tmp_path, RunSpec(env="inverted_pendulum", discount=d), lambda s: 500 + noise(s))
-        add_group(tmp_path, RunSpec(env="inverted_pendulum", discount=d, expansion="critic",
-                                    model="oracle", horizon=5), lambda s: 600 + noise(s))
+        add_group(
+            tmp_path,
+            RunSpec(
+                env="inverted_pendulum", discount=d, expansion="critic", model="oracle", horizon=5
+            ),
+            lambda s: 600 + noise(s),
+        )
     fig = figures.discount_ablation(data.per_run(data.load(tmp_path)))
     assert len(fig.axes) == 1
-    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == \
-        ["discount=0.9", "discount=0.99"]
+    assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
+        "discount=0.9",
+        "discount=0.99",
+    ]
 
 
 def test_time_table_shows_the_measured_times_and_ratios(worlds):
     table = timetable.with_paper(timetable.measured(data.per_run(worlds["holds"])))
     row = table[(table.method == "SAC-CE (oracle)") & (table.horizon == 5)].iloc[0]
-    assert row.seconds == 130.0 and row.ratio_h0 == pytest.approx(130 / 80)   # compile excluded
+    assert row.seconds == 330.0 and row.ratio_h0 == pytest.approx(330 / 80)  # compile excluded
     assert (row.paper_minutes, row.paper_ratio_h0) == (12.0, 2.0)
     h0 = table[(table.method == "SAC-AE (oracle)") & (table.horizon == 0)].iloc[0]
     assert (h0.seconds, h0.ratio_h0, h0.paper_minutes) == (80.0, 1.0, 6.0)
     assert math.isnan(table[(table.method == "SAC-CE (learned)")].paper_minutes.iloc[0])
     text = timetable.markdown(table, compare_paper=True)
-    assert "| inverted_pendulum | SAC-CE (oracle) | 1m20s (x1.0) / paper 6m00s (x1.0) | " \
-           "1m30s (x1.1) / paper 8m00s (x1.3) |" in text
+    assert (
+        "| inverted_pendulum | SAC-CE (oracle) | 1m20s (x1.0) / paper 6m00s (x1.0) | "
+        "2m10s (x1.6) / paper 8m00s (x1.3) |" in text
+    )
     assert timetable.human(42) == "42s" and timetable.human(3 * 3600 + 20 * 60) == "3h20m"
 
 
@@ -246,11 +367,12 @@ def test_report_cli_and_time_table_cli(worlds, tmp_path):
     assert "claim 1 (final return): supported" in result.output
     assert "claim 1 (mean return over training): supported" in result.output
     csv = tmp_path / "t.csv"
-    result = CliRunner().invoke(app, ["time-table", str(worlds["root"] / "holds"),
-                                      "--compare-paper", "--csv", str(csv)])
+    result = CliRunner().invoke(
+        app, ["time-table", str(worlds["root"] / "holds"), "--compare-paper", "--csv", str(csv)]
+    )
     assert result.exit_code == 0, result.output
     assert "paper 12m00s (x2.0)" in result.output
-    assert pd.read_csv(csv).seconds.max() == 180.0
+    assert pd.read_csv(csv).seconds.max() == 580.0  # CE at H = 10: 100 + 50 x 10 - 20
 
 
 @pytest.mark.parametrize("command", ["report", "time-table"])
@@ -266,15 +388,16 @@ def test_bad_results_dir_exits_2_and_writes_nothing(tmp_path, command):
 
 def test_report_of_an_empty_or_partial_dir_says_what_is_missing(tmp_path):
     (tmp_path / "empty").mkdir()
-    result = CliRunner().invoke(app, ["report", str(tmp_path / "empty"), "--out",
-                                      str(tmp_path / "r1")])
+    result = CliRunner().invoke(
+        app, ["report", str(tmp_path / "empty"), "--out", str(tmp_path / "r1")]
+    )
     assert result.exit_code == 0, result.output
     assert "holds no runs" in result.output and (tmp_path / "r1" / "index.html").is_file()
     add_group(tmp_path / "partial", RunSpec(env="inverted_pendulum"), lambda s: 900 + noise(s))
     rep = write.build(data.load(tmp_path / "partial"), "partial")
     assert any(m.startswith("oracle_vs_learned:") for m in rep.missing)
     assert any(m.startswith("target_variance:") for m in rep.missing)
-    assert "learning_curves_sac" not in rep.figures      # nothing beyond H = 0 to draw
+    assert "learning_curves_sac" not in rep.figures  # nothing beyond H = 0 to draw
     write.write(rep, tmp_path / "r2")
     assert "Missing" in (tmp_path / "r2" / "report.md").read_text()
 
@@ -291,8 +414,9 @@ def test_a_run_in_two_stores_counts_once(tmp_path):
 def test_run_ids_that_look_like_numbers_stay_text(tmp_path):
     """'45800455e499' is a valid id (12 hex digits) and also a float literal."""
     row = {"run_id": "45800455e499", "seed": 0, "status": "complete"}
-    metrics = pd.DataFrame({"run_id": [row["run_id"]], "env_step": [1], "metric": ["x"],
-                            "value": [1.0]})
+    metrics = pd.DataFrame(
+        {"run_id": [row["run_id"]], "env_step": [1], "metric": ["x"], "value": [1.0]}
+    )
     results.write_run(tmp_path, row, metrics)
     results.consolidate(tmp_path)
     assert list(results.load_metrics(tmp_path).run_id) == ["45800455e499"]
@@ -300,26 +424,23 @@ def test_run_ids_that_look_like_numbers_stay_text(tmp_path):
 
 
 def test_written_files_are_readable_by_others_as_the_umask_allows(tmp_path):
-    """Atomic writes go through mkstemp (mode 0600); the file in place has the usual mode."""
+    """Atomic writes create their temporary file with mode 0666 less the umask, as any file."""
     import os
     import stat
 
-    results.atomic_write(tmp_path / "a.csv", "x\n")
+    umask = os.umask(0o022)
+    try:
+        results.atomic_write(tmp_path / "a.csv", "x\n")
+    finally:
+        os.umask(umask)
     mode = stat.S_IMODE(os.stat(tmp_path / "a.csv").st_mode)
-    assert mode == 0o666 & ~results._UMASK and mode & stat.S_IRUSR
+    assert mode == 0o644
 
 
-def test_a_claim_sums_up_its_cells():
-    def cells(*verdicts):
-        return [claims.Cell(7, "w", "s", stats.Estimate(0.0, 0.0, 0.0, 2), v) for v in verdicts]
-
-    assert claims.summarise([]) == "not enough data"
-    assert claims.summarise(cells("supported", "supported")) == "supported"
-    assert claims.summarise(cells("supported", "inconclusive")) == "inconclusive"  # not half
-    assert claims.summarise(cells("supported", "supported", "inconclusive")) == "supported"
-    assert claims.summarise(cells("supported", "contradicted", "supported")) == "mixed"
-    assert claims.summarise(cells("contradicted", "contradicted", "inconclusive")) == \
-        "contradicted"
+def test_a_claim_without_cells_or_seeds_says_so():
+    few = claims.Cell(2, "w", "s", stats.Estimate(1.0, 0.0, 2.0, 2), "too few seeds (n = 2)")
+    assert claims.claim_verdict([]) == ("not enough data", None)
+    assert claims.claim_verdict([few])[0] == "too few seeds (n = 2)"
 
 
 def test_report_out_must_not_be_a_file(tmp_path):
@@ -329,3 +450,75 @@ def test_report_out_must_not_be_a_file(tmp_path):
     result = CliRunner().invoke(app, ["report", str(tmp_path / "res"), "--out", str(out)])
     assert result.exit_code == 2 and "is a file; allowed: a directory" in result.output
     assert out.read_text() == "mine"
+
+
+def test_diverged_run_rule_holds_the_last_return_to_the_end_of_the_budget():
+    steps, returns = np.array([1000.0, 2000.0]), np.array([10.0, 30.0])
+    # held to 4000: trapezoids (10 + 30) / 2 * 1000 + 30 * 2000 = 80000 over a span of 3000
+    held = data.scores(steps, returns, budget_end=4000.0)
+    assert held["final"] == 30.0 and held["auc"] == pytest.approx(80000.0 / 3000.0)
+    assert data.scores(steps, returns, budget_end=None)["auc"] == pytest.approx(20.0)
+
+
+def test_a_diverged_run_is_scored_by_the_rule_and_counted_in_the_divergence_figure(worlds):
+    res = worlds["holds"]
+    scored = data.per_run(res).set_index("run_id")
+    diverged = res.runs[res.runs.status == "diverged"]
+    assert len(diverged) > 0
+    for _, run in diverged.iterrows():
+        curve = data.metric_frame(res, "eval_return").query("run_id == @run.run_id")
+        assert curve.env_step.max() == STEPS[-2] + 1  # the record stops where it diverged
+        expected = data.scores(
+            curve.env_step.to_numpy(float), curve.value.to_numpy(float), float(run.steps)
+        )
+        assert scored.loc[run.run_id, "auc"] == pytest.approx(expected["auc"])
+    fig = figures.divergence_rates(res.runs)
+    shares = [line.get_ydata() for ax in fig.axes for line in ax.lines]
+    assert any(np.any(np.asarray(y) > 0) for y in shares)
+
+
+def _chromium() -> str | None:
+    import shutil
+
+    return next(
+        (p for p in map(shutil.which, ("chromium", "chromium-browser", "google-chrome")) if p),
+        None,
+    )
+
+
+@pytest.mark.skipif(
+    _chromium() is None, reason="no Chromium here (Debian: apt-get install chromium)"
+)
+def test_the_report_page_renders_in_a_real_browser(worlds, tmp_path):
+    """Headless Chromium loads the page: every figure decodes and nothing is wider than the
+    window (the page's own check, read back from the DOM); the claims come first."""
+    import html as html_lib
+    import json
+    import re
+    import subprocess
+
+    rep = write.build(worlds["holds"], "holds")
+    page = write.write(rep, tmp_path / "rep")
+    done = subprocess.run(
+        [
+            _chromium(),
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--window-size=1280,900",
+            "--virtual-time-budget=20000",
+            "--dump-dom",
+            page.resolve().as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    found = re.search(r'data-selfcheck="([^"]*)"', done.stdout)
+    assert found, done.stderr[-2000:]
+    check = json.loads(html_lib.unescape(found.group(1)))
+    assert check["images"] == len(rep.figures) > 5
+    assert check["broken"] == [] and check["overflowing"] == []
+    assert check["page_width"] <= check["window_width"]
+    headings = re.findall(r"<h2 id=['\"]([^'\"]+)", done.stdout)
+    assert headings[0] == "claims"

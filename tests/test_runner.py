@@ -17,7 +17,8 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from vebench import results, runner, suite as suites
+from vebench import results, runner
+from vebench import suite as suites
 from vebench.cli import app
 
 VEBENCH = Path(sys.executable).parent / "vebench"
@@ -50,8 +51,18 @@ def tiny(tmp_path_factory):
 
 
 def vebench_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
-    return [str(VEBENCH), "run", str(suite), "--scale", "smoke", "--out", str(out),
-            "--cache-dir", str(cache), *extra]
+    return [
+        str(VEBENCH),
+        "run",
+        str(suite),
+        "--scale",
+        "smoke",
+        "--out",
+        str(out),
+        "--cache-dir",
+        str(cache),
+        *extra,
+    ]
 
 
 def assert_same_results(a: Path, b: Path) -> None:
@@ -63,8 +74,10 @@ def assert_same_results(a: Path, b: Path) -> None:
     pd.testing.assert_frame_equal(ra[cols], rb[cols], check_exact=True)
     key = ["run_id", "metric", "env_step"]
     ma, mb = (results.load_metrics(d) for d in (a, b))
-    ma, mb = (m[~m.metric.str.startswith("time_")].sort_values(key).reset_index(drop=True)
-              for m in (ma, mb))
+    ma, mb = (
+        m[~m.metric.str.startswith("time_")].sort_values(key).reset_index(drop=True)
+        for m in (ma, mb)
+    )
     assert not ma.duplicated(key).any() and len(ma) > 0
     pd.testing.assert_frame_equal(ma, mb, check_exact=True)
     for d in (a, b):
@@ -74,8 +87,20 @@ def assert_same_results(a: Path, b: Path) -> None:
 
 def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
     out, cache = tmp_path / "out", tmp_path / "cache"
-    result = CliRunner().invoke(app, ["run", str(tiny), "--scale", "smoke", "--out", str(out),
-                                      "--cache-dir", str(cache), "--dry-run"])
+    result = CliRunner().invoke(
+        app,
+        [
+            "run",
+            str(tiny),
+            "--scale",
+            "smoke",
+            "--out",
+            str(out),
+            "--cache-dir",
+            str(cache),
+            "--dry-run",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "[1/2] sac H=0 P=1 on point_mass, seeds 0,1: train seeds 0,1" in result.output
     assert "[2/2] sac-retrace H=2 P=1 on point_mass, seeds 0,1: train seeds 0,1" in result.output
@@ -85,15 +110,17 @@ def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
 
 def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, tmp_path):
     cache, ref, out = tmp_path / "cache", tmp_path / "ref", tmp_path / "out"
-    done = subprocess.run(vebench_run(tiny, ref, cache), capture_output=True, text=True,
-                          timeout=900)
+    done = subprocess.run(
+        vebench_run(tiny, ref, cache), capture_output=True, text=True, timeout=900
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
     assert "[runs 2/4] group 2/2: sac-retrace H=2" in done.stderr and "ETA" in done.stderr
 
     # Kill -9 as soon as the first run is recorded, then run the same command again.
-    proc = subprocess.Popen(vebench_run(tiny, out, cache), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        vebench_run(tiny, out, cache), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.monotonic() + 600
     while not list((out / "runs").glob("*.json")) and proc.poll() is None:
         assert time.monotonic() < deadline
@@ -102,19 +129,22 @@ def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, tmp_pat
     proc.wait()
     killed_with = results.completed_run_ids(out)
     assert 1 <= len(killed_with) < 4
-    again = subprocess.run(vebench_run(tiny, out, cache), capture_output=True, text=True,
-                           timeout=900)
+    again = subprocess.run(
+        vebench_run(tiny, out, cache), capture_output=True, text=True, timeout=900
+    )
     assert again.returncode == 0, again.stderr[-3000:]
     assert f"{len(killed_with)} skipped" in again.stdout
     assert_same_results(out, ref)
 
     # Everything done: a dry run says so, and a run trains nothing and rewrites no run.
     before = {p.name: p.read_bytes() for p in (out / "runs").glob("*.json")}
-    plan = subprocess.run(vebench_run(tiny, out, cache, "--dry-run"), capture_output=True,
-                          text=True, timeout=300)
+    plan = subprocess.run(
+        vebench_run(tiny, out, cache, "--dry-run"), capture_output=True, text=True, timeout=300
+    )
     assert plan.returncode == 0 and "4 of 4 runs done, 0 to train" in plan.stdout
-    idle = subprocess.run(vebench_run(tiny, out, cache), capture_output=True, text=True,
-                          timeout=300)
+    idle = subprocess.run(
+        vebench_run(tiny, out, cache), capture_output=True, text=True, timeout=300
+    )
     assert idle.returncode == 0 and "0 complete, 0 diverged, 0 failed, 4 skipped" in idle.stdout
     assert "] group " not in idle.stderr
     assert {p.name: p.read_bytes() for p in (out / "runs").glob("*.json")} == before
@@ -128,11 +158,13 @@ def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, tmp_pat
     (part / "runs" / f"{gone}.json").unlink()
     (part / "metrics" / f"{gone}.csv").unlink()
     kept_bytes = (part / "runs" / f"{kept}.json").read_bytes()
-    plan = subprocess.run(vebench_run(tiny, part, cache, "--dry-run"), capture_output=True,
-                          text=True, timeout=300)
+    plan = subprocess.run(
+        vebench_run(tiny, part, cache, "--dry-run"), capture_output=True, text=True, timeout=300
+    )
     assert "train seeds 1 (done 0; the group is trained in full)" in plan.stdout
-    fill = subprocess.run(vebench_run(tiny, part, cache), capture_output=True, text=True,
-                          timeout=900)
+    fill = subprocess.run(
+        vebench_run(tiny, part, cache), capture_output=True, text=True, timeout=900
+    )
     assert fill.returncode == 0, fill.stderr[-3000:]
     assert "1 complete, 0 diverged, 0 failed, 3 skipped" in fill.stdout
     assert (part / "runs" / f"{kept}.json").read_bytes() == kept_bytes
@@ -154,26 +186,52 @@ def test_a_run_that_raises_is_recorded_failed_and_retried(tiny, tmp_path, monkey
     plans = runner.plan(scale, tmp_path)
     assert [p.todo for p in plans] == [(0, 1), (0, 1)] == [p.failed_before for p in plans]
     assert "(failed before: 0,1)" in runner.format_plan(scale, plans, tmp_path)
-    summary = runner.run_scale(scale, tmp_path, lines.append)   # retried, fails again
+    summary = runner.run_scale(scale, tmp_path, lines.append)  # retried, fails again
     assert (summary.failed, summary.skipped) == (4, 0)
-    assert len(results.load_runs(tmp_path)) == 4                 # rewritten, not duplicated
+    assert len(results.load_runs(tmp_path)) == 4  # rewritten, not duplicated
 
 
-SMOKE_METRICS = {"eval_return", "critic_loss", "actor_loss", "alpha", "entropy",
-                 "critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std",
-                 "model_error", "diverged", "time_train_s", "time_eval_s"}
+SMOKE_METRICS = {
+    "eval_return",
+    "critic_loss",
+    "actor_loss",
+    "alpha",
+    "entropy",
+    "critic_grad_mean",
+    "critic_grad_std",
+    "actor_grad_mean",
+    "actor_grad_std",
+    "model_error",
+    "diverged",
+    "time_train_s",
+    "time_eval_s",
+}
 
 
 @pytest.mark.skipif(os.environ.get("VEBENCH_SMOKE") != "1", reason="set VEBENCH_SMOKE=1 (minutes)")
 def test_smoke_suite_end_to_end(tmp_path):
     """`vebench run smoke --scale smoke` with a cold cache: every run complete with every metric
-    at every log interval; then `vebench report` of it. (Its wall time, 6.7 to 7.9 minutes on a shared 2-core CPU, is printed,
+    at every log interval; then `vebench report` of it. (Its wall time, 6.7 to 7.9 minutes on a
+    shared 2-core CPU, is printed,
     not asserted: speed claims belong to benchmarks.)"""
     out = tmp_path / "out"
     t0 = time.monotonic()
-    done = subprocess.run([str(VEBENCH), "run", "smoke", "--scale", "smoke", "--out", str(out),
-                           "--cache-dir", str(tmp_path / "cache")], capture_output=True,
-                          text=True, timeout=900)
+    done = subprocess.run(
+        [
+            str(VEBENCH),
+            "run",
+            "smoke",
+            "--scale",
+            "smoke",
+            "--out",
+            str(out),
+            "--cache-dir",
+            str(tmp_path / "cache"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     wall = time.monotonic() - t0
     print(f"smoke suite wall time: {wall:.0f}s")
     assert done.returncode == 0, done.stderr[-3000:]
@@ -185,21 +243,29 @@ def test_smoke_suite_end_to_end(tmp_path):
             assert runs.loc[rid, "status"] == "complete", (g.label, rid)
             m = metrics[metrics.run_id == rid]
             counts = m.groupby("metric").size()
-            assert SMOKE_METRICS <= set(counts.index), (g.label, SMOKE_METRICS - set(counts.index))
+            assert set(counts.index) >= SMOKE_METRICS, (g.label, SMOKE_METRICS - set(counts.index))
             assert (counts[list(SMOKE_METRICS)] == g.spec.evals).all(), g.label
             finite = m[m.metric.isin(["eval_return", "critic_loss", "actor_loss"])].value
             assert finite.notna().all(), g.label
             if g.spec.model == "learned":
                 assert m[m.metric == "model_error"].value.notna().all(), g.label
-            for h in g.spec.tv_horizons:   # the target analysis at every evaluation
+            for h in g.spec.tv_horizons:  # the target analysis at every evaluation
                 for kind in ("wasserstein", "target_mean", "target_var"):
                     values = m[m.metric == f"tv_{kind}_h{h}"].value
                     assert len(values) == g.spec.evals and values.notna().all(), (g.label, h)
     # ... and the report of it: every figure the smoke suite's runs can make.
-    report = subprocess.run([str(VEBENCH), "report", str(out), "--out", str(tmp_path / "report")],
-                            capture_output=True, text=True, timeout=600)
+    report = subprocess.run(
+        [str(VEBENCH), "report", str(out), "--out", str(tmp_path / "report")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert report.returncode == 0, report.stderr[-3000:]
     assert f"report: {tmp_path / 'report' / 'index.html'}" in report.stdout
     pngs = {p.stem for p in (tmp_path / "report").glob("*.png")}
-    assert {"learning_curves_sac", "learning_curves_ddpg", "horizon_sac",
-            "target_variance"} <= pngs, pngs
+    assert {
+        "learning_curves_sac",
+        "learning_curves_ddpg",
+        "horizon_sac",
+        "target_variance",
+    } <= pngs, pngs

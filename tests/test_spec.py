@@ -7,7 +7,12 @@ from vebench.spec import RunSpec, SpecError, parse_seeds, run_id
 
 def test_resolve_fills_the_paper_defaults():
     spec = RunSpec(env="halfcheetah", expansion="retrace", horizon=5).resolve()
-    assert (spec.steps, spec.num_envs, spec.min_replay, spec.batch_size) == (1_000_000, 128, 65_536, 512)
+    assert (spec.steps, spec.num_envs, spec.min_replay, spec.batch_size) == (
+        999_936,
+        128,
+        65_536,
+        512,
+    )
     assert (spec.discount, spec.action_repeat, spec.backend) == (0.95, 1, "generalized")
     assert spec.method == "sac-retrace"
 
@@ -38,9 +43,16 @@ def test_min_replay_must_hold_a_window():
         RunSpec(env="point_mass", expansion="retrace", horizon=30, min_replay=16).resolve()
 
 
-@pytest.mark.parametrize("expansion,model", [("critic", "oracle"), ("critic", "learned"),
-                                             ("actor", "oracle"), ("actor", "learned"),
-                                             ("retrace", "none")])
+@pytest.mark.parametrize(
+    "expansion,model",
+    [
+        ("critic", "oracle"),
+        ("critic", "learned"),
+        ("actor", "oracle"),
+        ("actor", "learned"),
+        ("retrace", "none"),
+    ],
+)
 def test_h0_is_the_plain_agent_with_its_run_id(expansion, model):
     spec = RunSpec(env="inverted_pendulum", expansion=expansion, model=model, horizon=0).resolve()
     plain = RunSpec(env="inverted_pendulum").resolve()

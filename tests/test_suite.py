@@ -13,8 +13,14 @@ from vebench.envs import ENV_DEFAULTS
 from vebench.suite import SuiteError
 
 FIVE_ENVS = {"inverted_pendulum", "cartpole_swingup", "hopper", "walker2d", "halfcheetah"}
-STUDIES = ("diminishing-horizon", "model-accuracy", "particles", "ddpg-determinism",
-           "discount-ablation", "target-variance")
+STUDIES = (
+    "diminishing-horizon",
+    "model-accuracy",
+    "particles",
+    "ddpg-determinism",
+    "discount-ablation",
+    "target-variance",
+)
 
 # (suite, scale) -> (seed groups, runs), with the arithmetic.
 COUNTS = {
@@ -68,34 +74,44 @@ def test_every_study_is_a_suite_with_three_scales(loaded):
 def test_grid_counts(loaded, suite, scale):
     s = loaded[suite].scale(scale)
     assert (len(s.groups), s.runs) == COUNTS[(suite, scale)]
-    assert len({g.spec for g in s.groups}) == len(s.groups)          # no group twice
+    assert len({g.spec for g in s.groups}) == len(s.groups)  # no group twice
     ids = [rid for g in s.groups for rid in g.run_ids()]
-    assert len(set(ids)) == len(ids) == s.runs                        # no run twice
+    assert len(set(ids)) == len(ids) == s.runs  # no run twice
 
 
 def test_paper_scale_is_the_papers_grid(loaded):
     s = loaded["diminishing-horizon"].scale("paper")
     assert {g.spec.env for g in s.groups} == FIVE_ENVS
     assert all(g.seeds == tuple(range(9)) for g in s.groups)
-    for g in s.groups:   # the paper's budgets and settings
+    for g in s.groups:  # the paper's budgets and settings
         d = ENV_DEFAULTS[g.spec.env]
-        assert (g.spec.steps, g.spec.num_envs, g.spec.min_replay, g.spec.batch_size,
-                g.spec.discount) == (d.steps, d.num_envs, d.min_replay, d.batch_size, d.discount)
+        assert (
+            g.spec.steps,
+            g.spec.num_envs,
+            g.spec.min_replay,
+            g.spec.batch_size,
+            g.spec.discount,
+        ) == (d.steps, d.num_envs, d.min_replay, d.batch_size, d.discount)
     methods = {(g.spec.method, g.spec.horizon) for g in s.groups}
     for m in ("sac-ce-oracle", "sac-ce-learned", "sac-ae-oracle", "sac-ae-learned", "sac-retrace"):
         assert {h for mm, h in methods if mm == m} == {1, 3, 5, 10, 20, 30}
     h0 = [g for g in s.groups if g.spec.horizon == 0]
-    assert len(h0) == 5 and {g.spec.method for g in h0} == {"sac"}   # shared plain SAC
+    assert len(h0) == 5 and {g.spec.method for g in h0} == {"sac"}  # shared plain SAC
     ddpg = loaded["ddpg-determinism"].scale("paper")
     assert {g.spec.agent for g in ddpg.groups} == {"ddpg"}
 
 
 def test_particles_and_discounts(loaded):
     p = loaded["particles"].scale("paper")
-    assert {(g.spec.expansion, g.spec.particles) for g in p.groups if g.spec.horizon > 0} == \
-        {("critic", 30), ("actor", 10)}
-    assert {(g.spec.method, g.spec.particles) for g in p.groups if g.spec.horizon == 0} == \
-        {("sac", 30), ("sac-ae-oracle", 10), ("sac-ae-learned", 10)}
+    assert {(g.spec.expansion, g.spec.particles) for g in p.groups if g.spec.horizon > 0} == {
+        ("critic", 30),
+        ("actor", 10),
+    }
+    assert {(g.spec.method, g.spec.particles) for g in p.groups if g.spec.horizon == 0} == {
+        ("sac", 30),
+        ("sac-ae-oracle", 10),
+        ("sac-ae-learned", 10),
+    }
     d = loaded["discount-ablation"].scale("paper")
     assert {g.spec.env for g in d.groups} == {"inverted_pendulum"}
     assert sorted({g.spec.discount for g in d.groups}) == [0.8, 0.9, 0.95, 0.99]
@@ -104,6 +120,7 @@ def test_particles_and_discounts(loaded):
 def test_shared_runs_between_suites(loaded):
     """model-accuracy's runs are diminishing-horizon's CE/AE runs (same ids: one DIR serves both);
     discount 0.95 is InvertedPendulum's own, so those runs are diminishing-horizon's too."""
+
     def ids(suite):
         return {r for g in loaded[suite].scale("paper").groups for r in g.run_ids()}
 
@@ -117,7 +134,7 @@ def test_smoke_suite_covers_every_kind(loaded):
     assert {s.expansion for s in specs} == {"none", "critic", "actor", "retrace"}
     assert {s.model for s in specs} == {"none", "oracle", "learned"}
     assert "hopper" in {s.env for s in specs} and max(s.particles for s in specs) > 1
-    assert any(s.tv_horizons for s in specs)   # the target-variance kind of run
+    assert any(s.tv_horizons for s in specs)  # the target-variance kind of run
 
 
 def test_target_variance_is_the_papers_analysis(loaded):
@@ -126,21 +143,27 @@ def test_target_variance_is_the_papers_analysis(loaded):
     for g in s.groups:
         assert (g.spec.agent, g.spec.expansion, g.spec.horizon) == ("sac", "none", 0)
         assert g.spec.tv_horizons == (0, 1, 3, 5, 10, 20, 30)
-        assert (g.spec.tv_particles, g.spec.tv_mc_steps, g.spec.tv_samples, g.spec.evals) == \
-            (100, 300, 10_000, 25)
+        assert (g.spec.tv_particles, g.spec.tv_mc_steps, g.spec.tv_samples, g.spec.evals) == (
+            100,
+            300,
+            10_000,
+            25,
+        )
 
 
 def test_only_keeps_the_matching_groups(loaded):
     s = loaded["diminishing-horizon"].scale("cpu")
     part = s.only(suites.parse_only(["env=inverted_pendulum", "expansion=none,retrace"]))
-    assert [(g.spec.method, g.spec.horizon) for g in part.groups] == \
-        [("sac", 0)] + [("sac-retrace", h) for h in (1, 3, 5, 10, 20, 30)]
+    assert [(g.spec.method, g.spec.horizon) for g in part.groups] == [("sac", 0)] + [
+        ("sac-retrace", h) for h in (1, 3, 5, 10, 20, 30)
+    ]
     assert part.runs == 7 * 3 and {g.spec.env for g in part.groups} == {"inverted_pendulum"}
     assert len(s.only({"horizon": ("0", "5")}).groups) == 2 * (1 + 5)
     with pytest.raises(SuiteError, match="--only: unknown field 'envx'; allowed: action_repeat"):
         s.only({"envx": ("1",)})
-    with pytest.raises(SuiteError, match="--only env=mars: no seed group of "
-                                         "diminishing-horizon/cpu matches"):
+    with pytest.raises(
+        SuiteError, match="--only env=mars: no seed group of diminishing-horizon/cpu matches"
+    ):
         s.only({"env": ("mars",)})
     with pytest.raises(SuiteError, match="--only 'env'; allowed: FIELD=VALUE"):
         suites.parse_only(["env"])
@@ -162,27 +185,41 @@ BAD = [
     ("grids = 1\n" + GOOD, "grids: unknown key; allowed: description, paper, seeds"),
     (GOOD + "[scales.huge]\n", "scales.huge: unknown key; allowed: smoke, cpu, paper"),
     (GOOD + "grd = 1\n", "scales.smoke.grd: unknown key; allowed: description, seeds"),
-    (GOOD.replace("horizon = [0, 1]", "horizn = [0, 1]"),
-     "grid.horizn: unknown spec key 'horizn'; allowed: action_repeat"),
-    (GOOD.replace('env = "point_mass"', 'env = "pong"'),
-     "fixed.env: unknown env 'pong'; allowed: inverted_pendulum, cartpole_swingup"),
-    (GOOD.replace('model = "oracle"', 'model = "perfect"'),
-     "methods[0].model: unknown model 'perfect'; allowed: none, oracle, learned"),
+    (
+        GOOD.replace("horizon = [0, 1]", "horizn = [0, 1]"),
+        "grid.horizn: unknown spec key 'horizn'; allowed: action_repeat",
+    ),
+    (
+        GOOD.replace('env = "point_mass"', 'env = "pong"'),
+        "fixed.env: unknown env 'pong'; allowed: inverted_pendulum, cartpole_swingup",
+    ),
+    (
+        GOOD.replace('model = "oracle"', 'model = "perfect"'),
+        "methods[0].model: unknown model 'perfect'; allowed: none, oracle, learned",
+    ),
     (GOOD.replace("horizon = [0, 1]", 'horizon = ["1"]'), "grid.horizon: '1' is not an integer"),
     (GOOD.replace("horizon = [0, 1]", "horizon = []"), "grid.horizon: an axis is a non-empty list"),
     (GOOD.replace("horizon = [0, 1]", "horizon = [1, 1]"), "grid.horizon: duplicate value"),
-    (GOOD.replace('model = "oracle"', ""),
-     "scales.smoke run {expansion='critic', horizon=1}: expansion 'critic' needs a model"),
-    (GOOD + 'fixed = {steps = 100}\n',
-     "scales.smoke run {expansion='critic', model='oracle', horizon=0}: min_replay (256) must "
-     "be below steps (100)"),
-    (GOOD.replace('env = "point_mass"', 'env = "point_mass"\nhorizon = 2'),
-     "scales.smoke grid.horizon: is also set in fixed"),
+    (
+        GOOD.replace('model = "oracle"', ""),
+        "scales.smoke run {expansion='critic', horizon=0}: expansion 'critic' needs a model",
+    ),
+    (
+        GOOD + "fixed = {steps = 100}\n",
+        "scales.smoke run {expansion='critic', model='oracle', horizon=0}: min_replay (256) must "
+        "be below steps (100)",
+    ),
+    (
+        GOOD.replace('env = "point_mass"', 'env = "point_mass"\nhorizon = 2'),
+        "scales.smoke grid.horizon: is also set in fixed",
+    ),
     (GOOD.replace("seeds = 2", ""), "scales.smoke.seeds: missing"),
     (GOOD.replace("seeds = 2", "seeds = 0"), "seeds: 0; allowed: a positive integer N"),
     (GOOD.replace("[scales.smoke]", ""), "scales: a suite needs at least one scale"),
-    (GOOD + "[scales.paper]\nfixed.particles = 0\n",
-     "scales.paper run {expansion='critic', model='oracle', horizon=0}: particles must be >= 1"),
+    (
+        GOOD + "[scales.paper]\nfixed.particles = 0\n",
+        "scales.paper run {expansion='critic', model='oracle', horizon=0}: particles must be >= 1",
+    ),
     ("seeds = [", "not valid TOML"),
 ]
 
@@ -200,15 +237,16 @@ def test_good_suite_and_shared_h0(tmp_path):
     path = tmp_path / "good.toml"
     path.write_text(GOOD)
     s = suites.load(str(path)).scale("smoke")
-    assert [g.spec.method for g in s.groups] == ["sac", "sac-ce-oracle"]   # H = 0 is plain SAC
+    assert [g.spec.method for g in s.groups] == ["sac", "sac-ce-oracle"]  # H = 0 is plain SAC
     assert [g.seeds for g in s.groups] == [(0, 1), (0, 1)]
     with pytest.raises(SuiteError, match="unknown scale 'paper' for suite 'good'; allowed: smoke"):
         suites.load(str(path)).scale("paper")
 
 
 def test_unknown_suite_names_the_allowed_ones():
-    with pytest.raises(SuiteError, match="unknown suite 'nope'; allowed: ddpg-determinism, "
-                                         "diminishing-horizon"):
+    with pytest.raises(
+        SuiteError, match="unknown suite 'nope'; allowed: ddpg-determinism, diminishing-horizon"
+    ):
         suites.load("nope")
 
 
@@ -217,16 +255,19 @@ def test_list_shows_every_suite_and_scale():
     assert result.exit_code == 0, result.output
     for name in STUDIES:
         assert f"{name}: " in result.output
-    assert "  paper                     155   1395   867,690,000" in result.output
+    assert "  paper                     155   1395   867,636,432" in result.output
 
 
-@pytest.mark.parametrize("args,message", [
-    (["nope", "--scale", "smoke"], "unknown suite 'nope'; allowed: ddpg-determinism"),
-    (["smoke", "--scale", "huge"], "unknown scale 'huge' for suite 'smoke'; allowed: smoke"),
-    (["diminishing-horizon", "--scale", "big"], "allowed: smoke, cpu, paper"),
-    (["smoke", "--scale", "smoke", "--only", "env=mars"], "--only env=mars: no seed group"),
-    (["smoke", "--scale", "smoke", "--only", "horizon"], "--only 'horizon'; allowed"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["nope", "--scale", "smoke"], "unknown suite 'nope'; allowed: ddpg-determinism"),
+        (["smoke", "--scale", "huge"], "unknown scale 'huge' for suite 'smoke'; allowed: smoke"),
+        (["diminishing-horizon", "--scale", "big"], "allowed: smoke, cpu, paper"),
+        (["smoke", "--scale", "smoke", "--only", "env=mars"], "--only env=mars: no seed group"),
+        (["smoke", "--scale", "smoke", "--only", "horizon"], "--only 'horizon'; allowed"),
+    ],
+)
 def test_run_bad_input_exits_2_and_writes_nothing(tmp_path, args, message):
     out, cache = tmp_path / "out", tmp_path / "cache"
     result = CliRunner().invoke(app, ["run", *args, "--out", str(out), "--cache-dir", str(cache)])
@@ -240,7 +281,18 @@ def test_run_refuses_a_bad_suite_file(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text(GOOD.replace("horizon = [0, 1]", "horizon = [0, -1]"))
     out = tmp_path / "out"
-    result = CliRunner().invoke(app, ["run", str(path), "--scale", "smoke", "--out", str(out),
-                                      "--cache-dir", str(tmp_path / "cache")])
+    result = CliRunner().invoke(
+        app,
+        [
+            "run",
+            str(path),
+            "--scale",
+            "smoke",
+            "--out",
+            str(out),
+            "--cache-dir",
+            str(tmp_path / "cache"),
+        ],
+    )
     assert result.exit_code == 2 and "horizon must be >= 0, got -1" in result.output
     assert not out.exists()

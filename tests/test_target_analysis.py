@@ -16,12 +16,13 @@ from vebench.train import make_train
 
 def test_wasserstein_by_hand_and_against_scipy():
     x, y = jnp.array([[0.0], [1.0]]), jnp.array([[3.0], [1.0]])
-    assert float(wasserstein_1d(x, y)[0]) == pytest.approx((1 + 2) / 2)   # sorted: 0-1, 1-3
+    assert float(wasserstein_1d(x, y)[0]) == pytest.approx((1 + 2) / 2)  # sorted: 0-1, 1-3
     rng = np.random.default_rng(0)
     a, b = rng.normal(size=(50, 4)), rng.normal(1.0, 2.0, size=(50, 4))
     ours = np.asarray(wasserstein_1d(jnp.asarray(a), jnp.asarray(b)))
-    assert ours == pytest.approx([stats.wasserstein_distance(a[:, j], b[:, j]) for j in range(4)],
-                                 rel=1e-5)
+    assert ours == pytest.approx(
+        [stats.wasserstein_distance(a[:, j], b[:, j]) for j in range(4)], rel=1e-5
+    )
 
 
 class ConstantRewardModel:
@@ -40,9 +41,19 @@ class ConstantRewardModel:
 
 def batch(n, reward=2.0):
     obs = jnp.zeros((n, 1))
-    return Transition(obs=obs, action=jnp.zeros((n, 1)), reward=jnp.full(n, reward),
-                      next_obs=obs, terminated=jnp.zeros(n, bool), truncated=jnp.zeros(n, bool),
-                      q=obs, qd=obs, next_q=obs, next_qd=obs, behaviour_logp=jnp.zeros(n))
+    return Transition(
+        obs=obs,
+        action=jnp.zeros((n, 1)),
+        reward=jnp.full(n, reward),
+        next_obs=obs,
+        terminated=jnp.zeros(n, bool),
+        truncated=jnp.zeros(n, bool),
+        q=obs,
+        qd=obs,
+        next_q=obs,
+        next_qd=obs,
+        behaviour_logp=jnp.zeros(n),
+    )
 
 
 def test_deterministic_targets_by_hand():
@@ -51,8 +62,9 @@ def test_deterministic_targets_by_hand():
     Monte-Carlo over 3 steps = 2 + 0.5 (1 + 0.5 + 0.25) = 2.875. No spread: variance 0."""
     act = lambda obs, key: (jnp.zeros((obs.shape[0], 1)), jnp.zeros(obs.shape[0]))  # noqa
     q = lambda obs, action: jnp.full(obs.shape[0], 4.0)  # noqa
-    out = target_statistics(ConstantRewardModel(), act, q, batch(3), 0.0, 0.5, (0, 2), 4, 3,
-                            jax.random.PRNGKey(0))
+    out = target_statistics(
+        ConstantRewardModel(), act, q, batch(3), 0.0, 0.5, (0, 2), 4, 3, jax.random.PRNGKey(0)
+    )
     assert float(out["mc_mean"]) == pytest.approx(2.875)
     assert float(out["target_mean_h0"]) == pytest.approx(4.0)
     assert float(out["target_mean_h2"]) == pytest.approx(3.25)
@@ -66,8 +78,18 @@ def test_variance_grows_linearly_with_h_on_a_random_walk():
     normals, so its variance is H (and its mean r)."""
     act = lambda obs, key: (jax.random.normal(key, (obs.shape[0], 1)), jnp.zeros(obs.shape[0]))  # noqa
     q = lambda obs, action: jnp.zeros(obs.shape[0])  # noqa
-    out = target_statistics(ConstantRewardModel(reward_is_action=True), act, q, batch(64), 0.0,
-                            1.0, (0, 1, 4, 9), 400, 16, jax.random.PRNGKey(1))
+    out = target_statistics(
+        ConstantRewardModel(reward_is_action=True),
+        act,
+        q,
+        batch(64),
+        0.0,
+        1.0,
+        (0, 1, 4, 9),
+        400,
+        16,
+        jax.random.PRNGKey(1),
+    )
     for h in (0, 1, 4, 9):
         assert float(out[f"target_var_h{h}"]) == pytest.approx(h, abs=0.1 * h + 1e-6)
         assert float(out[f"target_mean_h{h}"]) == pytest.approx(2.0, abs=0.1)
@@ -84,9 +106,20 @@ def test_bad_analysis_settings_are_refused():
 
 
 def test_a_run_records_the_statistics_at_every_evaluation():
-    spec = RunSpec(env="point_mass", steps=600, min_replay=256, batch_size=32, evals=2,
-                   eval_episodes=4, hidden=(32, 32), profile_phases=False, tv_horizons=(0, 5),
-                   tv_particles=8, tv_samples=16, tv_mc_steps=40).resolve()
+    spec = RunSpec(
+        env="point_mass",
+        steps=600,
+        min_replay=256,
+        batch_size=32,
+        evals=2,
+        eval_episodes=4,
+        hidden=(32, 32),
+        profile_phases=False,
+        tv_horizons=(0, 5),
+        tv_particles=8,
+        tv_samples=16,
+        tv_mc_steps=40,
+    ).resolve()
     result = make_train(spec).train([0, 1])
     for name in ("tv_wasserstein_h0", "tv_target_mean_h5", "tv_target_var_h5", "tv_mc_var"):
         assert result.metrics[name].shape == (2, 2) and np.isfinite(result.metrics[name]).all()
@@ -101,9 +134,19 @@ def test_chunked_particles_equal_vmapped_ones():
 
     act = lambda obs, key: (jax.random.normal(key, (obs.shape[0], 1)), jnp.zeros(obs.shape[0]))  # noqa
     q = lambda obs, action: action[:, 0]  # noqa
-    args = (ConstantRewardModel(reward_is_action=True), None, act, q, batch(5), 0.0, 0.9, 3, 8,
-            jax.random.PRNGKey(2))
+    args = (
+        ConstantRewardModel(reward_is_action=True),
+        None,
+        act,
+        q,
+        batch(5),
+        0.0,
+        0.9,
+        3,
+        8,
+        jax.random.PRNGKey(2),
+    )
     whole = critic_expansion_particles(*args)
-    chunked = critic_expansion_particles(*args, chunk=3)     # 3 + 3 + 2
+    chunked = critic_expansion_particles(*args, chunk=3)  # 3 + 3 + 2
     assert whole.shape == chunked.shape == (8, 5)
     np.testing.assert_allclose(np.asarray(chunked), np.asarray(whole), rtol=1e-6)

@@ -5,8 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from vebench.targets import (off_policy_returns, retrace_traces, soft_value_expansion,
-                             td_target)
+from vebench.targets import off_policy_returns, retrace_traces, soft_value_expansion, td_target
 
 
 def test_td_target_hand_worked():
@@ -20,9 +19,13 @@ def test_off_policy_returns_hand_worked():
     # G_2 = 3 + 0.5 * 30                         = 18
     # G_1 = 2 + 0.5 * (20 - 0.5*5 + 0.5*18)      = 2 + 0.5 * 26.5 = 15.25
     # G_0 = 1 + 0.5 * (10 - 1*4 + 1*15.25)       = 1 + 0.5 * 21.25 = 11.625
-    got = off_policy_returns(jnp.array([4.0, 5.0]), jnp.array([10.0, 20.0, 30.0]),
-                             jnp.array([1.0, 2.0, 3.0]), jnp.array([0.5, 0.5, 0.5]),
-                             jnp.array([1.0, 0.5]))
+    got = off_policy_returns(
+        jnp.array([4.0, 5.0]),
+        jnp.array([10.0, 20.0, 30.0]),
+        jnp.array([1.0, 2.0, 3.0]),
+        jnp.array([0.5, 0.5, 0.5]),
+        jnp.array([1.0, 0.5]),
+    )
     np.testing.assert_allclose(got, [11.625, 15.25, 18.0])
 
 
@@ -43,9 +46,13 @@ def test_off_policy_returns_batched_leading_axes():
 
 def test_length_one_window_is_the_td_target():
     # H = 0: one transition, G_0 = r_1 + discount_1 v_1 (the SAC target).
-    got = off_policy_returns(jnp.zeros((2, 0)), jnp.array([[3.0], [4.0]]),
-                             jnp.array([[1.0], [2.0]]), jnp.array([[0.9], [0.0]]),
-                             jnp.zeros((2, 0)))
+    got = off_policy_returns(
+        jnp.zeros((2, 0)),
+        jnp.array([[3.0], [4.0]]),
+        jnp.array([[1.0], [2.0]]),
+        jnp.array([[0.9], [0.0]]),
+        jnp.zeros((2, 0)),
+    )
     np.testing.assert_allclose(got[:, 0], [1.0 + 0.9 * 3.0, 2.0])
 
 
@@ -54,15 +61,16 @@ def test_retrace_with_unit_traces_is_the_h_step_soft_target():
     key = jax.random.split(jax.random.PRNGKey(1), 4)
     K, alpha, gamma = 6, 0.2, 0.95
     r = jax.random.normal(key[0], (K,))
-    q = jax.random.normal(key[1], (K,))          # Q(s_t, a_t), t = 1..K (last: V's sample)
-    logp = jax.random.normal(key[2], (K,))       # log pi(a_t|s_t), t = 1..K
+    q = jax.random.normal(key[1], (K,))  # Q(s_t, a_t), t = 1..K (last: V's sample)
+    logp = jax.random.normal(key[2], (K,))  # log pi(a_t|s_t), t = 1..K
     v = q - alpha * logp
     d = jnp.full((K,), gamma)
     retrace = off_policy_returns(q[:-1], v, r, d, jnp.ones(K - 1))[0]
     explicit = soft_value_expansion(r, d, -alpha * logp[:-1], v[-1])
     # And by hand: r_1 + sum_t gamma^t (r_{t+1} - alpha logp_t) + gamma^K v_K.
-    by_hand = r[0] + sum(gamma ** t * (r[t] - alpha * logp[t - 1]) for t in range(1, K)) \
-        + gamma ** K * v[-1]
+    by_hand = (
+        r[0] + sum(gamma**t * (r[t] - alpha * logp[t - 1]) for t in range(1, K)) + gamma**K * v[-1]
+    )
     np.testing.assert_allclose(retrace, explicit, rtol=1e-5)
     np.testing.assert_allclose(retrace, by_hand, rtol=1e-5)
 
@@ -70,9 +78,13 @@ def test_retrace_with_unit_traces_is_the_h_step_soft_target():
 def test_terminal_cuts_the_sum():
     # Terminal after the 2nd transition: discount_2 = 0, so r_3, v_2, v_3 must not count.
     # G_0 = 1 + 0.9 * (v_1 - q_1 + G_1), G_1 = 2 + 0 * (...) = 2  ->  1 + 0.9 * (5 - 4 + 2) = 3.7
-    got = off_policy_returns(jnp.array([4.0, 7.0]), jnp.array([5.0, 1e3, 1e3]),
-                             jnp.array([1.0, 2.0, 1e3]), jnp.array([0.9, 0.0, 0.9]),
-                             jnp.array([1.0, 1.0]))
+    got = off_policy_returns(
+        jnp.array([4.0, 7.0]),
+        jnp.array([5.0, 1e3, 1e3]),
+        jnp.array([1.0, 2.0, 1e3]),
+        jnp.array([0.9, 0.0, 0.9]),
+        jnp.array([1.0, 1.0]),
+    )
     np.testing.assert_allclose(got[:2], [3.7, 2.0])
 
 

@@ -13,8 +13,18 @@ from vebench.experiment import train_and_record
 from vebench.spec import RunSpec
 from vebench.train import make_train
 
-TINY = dict(env="point_mass", steps=600, min_replay=256, batch_size=32, evals=2, eval_episodes=4,
-            hidden=(32, 32), model_hidden=(32, 32), model_schedule="cpu", profile_phases=False)
+TINY = dict(
+    env="point_mass",
+    steps=600,
+    min_replay=256,
+    batch_size=32,
+    evals=2,
+    eval_episodes=4,
+    hidden=(32, 32),
+    model_hidden=(32, 32),
+    model_schedule="cpu",
+    profile_phases=False,
+)
 
 
 @pytest.fixture(scope="module")
@@ -24,20 +34,42 @@ def sac_trainer():
 
 def test_metrics_shapes_and_budget(sac_trainer):
     res = sac_trainer.train([0, 1])
-    for name in ("eval_return", "critic_loss", "actor_loss", "alpha", "entropy",
-                 "critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std",
-                 "model_error", "model_error_h", "diverged", "time_train_s", "time_eval_s"):
+    for name in (
+        "eval_return",
+        "critic_loss",
+        "actor_loss",
+        "alpha",
+        "entropy",
+        "critic_grad_mean",
+        "critic_grad_std",
+        "actor_grad_mean",
+        "actor_grad_std",
+        "model_error",
+        "model_error_h",
+        "diverged",
+        "time_train_s",
+        "time_eval_s",
+    ):
         assert res.metrics[name].shape == (2, 2), name
     steps = res.metrics["env_steps"]
-    assert steps[-1, 0] >= 600 and steps[-1, 0] - 600 < 2   # budget met, overshoot < evals
+    assert steps[-1, 0] == 600  # the budget, exactly
     assert np.all(np.isfinite(res.metrics["critic_loss"]))
     assert not np.allclose(res.metrics["critic_loss"][:, 0], res.metrics["critic_loss"][:, 1])
     assert res.compile_s > 0 and res.phase_s["train"] > 0
 
 
 def test_phase_split_sums_to_interval_time():
-    res = make_train(RunSpec(**{**TINY, "profile_phases": True, "expansion": "critic",
-                                "model": "learned", "horizon": 1})).train([0])
+    res = make_train(
+        RunSpec(
+            **{
+                **TINY,
+                "profile_phases": True,
+                "expansion": "critic",
+                "model": "learned",
+                "horizon": 1,
+            }
+        )
+    ).train([0])
     m = res.metrics
     total = m["time_collect_s"] + m["time_model_s"] + m["time_update_s"]
     np.testing.assert_allclose(total, m["time_train_s"], rtol=1e-6)
@@ -49,21 +81,25 @@ def test_phase_split_sums_to_interval_time():
 
 def test_same_seed_same_numbers(sac_trainer):
     a = sac_trainer.train([0, 1])
-    b = sac_trainer.train([0, 1])   # reuses the compiled programs
+    b = sac_trainer.train([0, 1])  # reuses the compiled programs
     assert b.compile_s == 0.0
     for k in ("eval_return", "critic_loss", "actor_grad_std"):
         np.testing.assert_array_equal(a.metrics[k], b.metrics[k])
 
 
-@pytest.mark.parametrize("kw", [
-    dict(expansion="retrace", horizon=3),
-    dict(expansion="critic", model="oracle", horizon=3, particles=2),
-    dict(expansion="critic", model="learned", horizon=2),
-    dict(expansion="actor", model="oracle", horizon=3),
-    dict(expansion="actor", model="learned", horizon=2, particles=2),
-    dict(agent="ddpg", expansion="retrace", horizon=2),
-    dict(agent="ddpg", expansion="actor", model="oracle", horizon=2),
-], ids=lambda kw: "-".join(str(v) for v in kw.values()))
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(expansion="retrace", horizon=3),
+        dict(expansion="critic", model="oracle", horizon=3, particles=2),
+        dict(expansion="critic", model="learned", horizon=2),
+        dict(expansion="actor", model="oracle", horizon=3),
+        dict(expansion="actor", model="learned", horizon=2, particles=2),
+        dict(agent="ddpg", expansion="retrace", horizon=2),
+        dict(agent="ddpg", expansion="actor", model="oracle", horizon=2),
+    ],
+    ids=lambda kw: "-".join(str(v) for v in kw.values()),
+)
 def test_every_method_trains_finitely(kw):
     res = make_train(RunSpec(**{**TINY, **kw})).train([0])
     m = res.metrics
@@ -84,7 +120,7 @@ def test_divergence_is_caught_and_recorded(tmp_path):
     metrics = results.load_metrics(tmp_path)
     diverged = metrics[metrics.metric == "diverged"].value.to_numpy()
     assert diverged[-1] == 1.0
-    assert metrics.env_step.max() == rows[0]["diverged_at_step"]   # the record stops there
+    assert metrics.env_step.max() == rows[0]["diverged_at_step"]  # the record stops there
 
 
 def test_train_and_record_writes_tidy_tables(tmp_path, sac_trainer):
@@ -93,8 +129,17 @@ def test_train_and_record_writes_tidy_tables(tmp_path, sac_trainer):
     metrics = results.read_table(tmp_path / "metrics.csv")
     assert sorted(runs.run_id) == sorted(r["run_id"] for r in rows)
     assert set(runs.status) == {"complete"}
-    for col in ("git_commit", "versions", "device", "compile_s", "train_s", "evaluate_s",
-                "backend", "horizon", "seed"):
+    for col in (
+        "git_commit",
+        "versions",
+        "device",
+        "compile_s",
+        "train_s",
+        "evaluate_s",
+        "backend",
+        "horizon",
+        "seed",
+    ):
         assert col in runs.columns, col
     assert list(metrics.columns) == ["run_id", "env_step", "metric", "value"]
     assert set(metrics.run_id) == set(runs.run_id)
@@ -116,7 +161,7 @@ def test_a_failing_run_is_recorded_as_failed(tmp_path, monkeypatch):
 def test_critic_loss_is_half_the_mean_over_heads_and_batch():
     from vebench.agents.actor_critic import critic_regression_loss
 
-    q = jnp.array([[1.0, 2.0], [3.0, 4.0]])      # heads x batch
+    q = jnp.array([[1.0, 2.0], [3.0, 4.0]])  # heads x batch
     target = jnp.array([0.0, 1.0])
     # errors 1, 1, 3, 3 -> squares 1, 1, 9, 9 -> mean 5 -> 0.5 * 5
     assert float(critic_regression_loss(q, target)) == 2.5
@@ -125,15 +170,23 @@ def test_critic_loss_is_half_the_mean_over_heads_and_batch():
 def test_paper_model_schedule_minibatch_count_equals_the_formula():
     """200 epochs of pre-training, then floor(N / 256) minibatches after every collection step
     (N: transitions in the replay), as the authors' `network_model.train`."""
-    spec = RunSpec(**{**TINY, "expansion": "critic", "model": "learned", "horizon": 1,
-                      "model_schedule": "paper"}).resolve()
+    spec = RunSpec(
+        **{
+            **TINY,
+            "expansion": "critic",
+            "model": "learned",
+            "horizon": 1,
+            "model_schedule": "paper",
+        }
+    ).resolve()
     trainer = make_train(spec)
     res = trainer.train([0])
-    prefill = math.ceil(spec.min_replay / spec.num_envs)                    # 256 rows
+    prefill = math.ceil(spec.min_replay / spec.num_envs)  # 256 rows
     expected, rows = (prefill * spec.num_envs * 200) // 256, prefill
     counts = []
-    for _ in range(spec.evals):
-        for _ in range(trainer.iters_per_interval):
+    assert sum(trainer.interval_iters) * spec.num_envs == spec.steps - spec.min_replay
+    for iterations in trainer.interval_iters:
+        for _ in range(iterations):
             rows = min(rows + 1, trainer.replay_rows)
             expected += (rows * spec.num_envs) // 256
         counts.append(expected)
@@ -157,7 +210,7 @@ def test_a_diverged_seed_stops_while_its_sibling_completes(tmp_path, monkeypatch
     monkeypatch.setattr(experiment, "make_train", lambda spec: trainer)
     rows = train_and_record(trainer.spec, [0, 1], tmp_path)
     assert [r["status"] for r in rows] == ["complete", "diverged"]
-    first_update = (trainer.prefill_iters + 1) * trainer.spec.num_envs   # after one collection
+    first_update = (trainer.prefill_iters + 1) * trainer.spec.num_envs  # after one collection
     assert rows[1]["diverged_at_step"] == first_update and rows[0]["diverged_at_step"] is None
     metrics = results.load_metrics(tmp_path)
     sibling, stopped = (metrics[metrics.run_id == r["run_id"]] for r in rows)

@@ -8,7 +8,7 @@ a prediction uses one member drawn uniformly per sample.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import flax.linen as nn
 import jax
@@ -30,8 +30,14 @@ class EnsembleNet(nn.Module):
 
     @nn.compact
     def __call__(self, x: jax.Array):
-        heads = nn.vmap(MLP, variable_axes={"params": 0}, split_rngs={"params": True},
-                        in_axes=0, out_axes=0, axis_size=self.members)
+        heads = nn.vmap(
+            MLP,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=0,
+            out_axes=0,
+            axis_size=self.members,
+        )
         out = heads(self.hidden, 2 * self.out_size)(x)
         mean, raw_logvar = jnp.split(out, 2, axis=-1)
         max_logvar = self.param("max_logvar", nn.initializers.constant(0.5), (self.out_size,))
@@ -53,8 +59,15 @@ class EnsembleState:
 class Ensemble:
     """Builds, trains and samples the ensemble for an environment of the given sizes."""
 
-    def __init__(self, obs_size: int, action_size: int, *, members: int = 5,
-                 hidden: Sequence[int] = (256, 256, 256, 256), learning_rate: float = 1e-3):
+    def __init__(
+        self,
+        obs_size: int,
+        action_size: int,
+        *,
+        members: int = 5,
+        hidden: Sequence[int] = (256, 256, 256, 256),
+        learning_rate: float = 1e-3,
+    ):
         self.obs_size, self.action_size, self.members = obs_size, action_size, members
         self.net = EnsembleNet(members, obs_size + 1, tuple(hidden))
         self.optimizer = optax.adam(learning_rate)
@@ -62,8 +75,9 @@ class Ensemble:
     def init(self, key: jax.Array) -> EnsembleState:
         dummy = jnp.zeros((self.members, 1, self.obs_size + self.action_size))
         params = self.net.init(key, dummy)["params"]
-        return EnsembleState(params, self.optimizer.init(params),
-                             Normalizer.create(self.obs_size + self.action_size))
+        return EnsembleState(
+            params, self.optimizer.init(params), Normalizer.create(self.obs_size + self.action_size)
+        )
 
     def _apply(self, state: EnsembleState, obs, action):
         x = state.inputs(jnp.concatenate([obs, action], axis=-1))
@@ -83,11 +97,13 @@ class Ensemble:
         """One Adam step on member-major batches [M, N, ...]; updates the input normaliser first."""
         flat = jnp.concatenate([obs, action], axis=-1).reshape(-1, self.obs_size + self.action_size)
         state = state.replace(inputs=state.inputs.update(flat))
-        loss, grads = jax.value_and_grad(self.loss)(state.params, state, obs, action, next_obs,
-                                                    reward)
+        loss, grads = jax.value_and_grad(self.loss)(
+            state.params, state, obs, action, next_obs, reward
+        )
         updates, opt_state = self.optimizer.update(grads, state.opt_state, state.params)
-        return state.replace(params=optax.apply_updates(state.params, updates),
-                             opt_state=opt_state), loss
+        return state.replace(
+            params=optax.apply_updates(state.params, updates), opt_state=opt_state
+        ), loss
 
     def one_step_error(self, state: EnsembleState, obs, action, next_obs):
         """Mean squared error of every member's mean next observation; inputs [N, ...]."""

@@ -9,7 +9,8 @@ into the targets or their gradients.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -41,8 +42,17 @@ class Rollout(NamedTuple):
     alive_last: jax.Array
 
 
-def rollout(model, model_params, act: ActFn, obs: jax.Array, q: jax.Array, qd: jax.Array,
-            horizon: int, key: jax.Array, alive: jax.Array | None = None) -> Rollout:
+def rollout(
+    model,
+    model_params,
+    act: ActFn,
+    obs: jax.Array,
+    q: jax.Array,
+    qd: jax.Array,
+    horizon: int,
+    key: jax.Array,
+    alive: jax.Array | None = None,
+) -> Rollout:
     """Roll `model` for `horizon` steps from (obs, q, qd) with actions from `act`.
 
     `alive` [B] (default all True) marks start states that are valid; a rollout from an invalid
@@ -67,7 +77,8 @@ def rollout(model, model_params, act: ActFn, obs: jax.Array, q: jax.Array, qd: j
         model_key, act_key = jax.random.split(key)
         nxt_carry, nxt_obs, reward, terminated = model_step(model_params, carry, action, model_key)
         keep = lambda new, old: jnp.where(  # noqa: E731
-            alive.reshape(alive.shape + (1,) * (new.ndim - 1)), new, old)
+            alive.reshape(alive.shape + (1,) * (new.ndim - 1)), new, old
+        )
         nxt_carry = jax.tree.map(keep, nxt_carry, carry)
         nxt_obs = keep(nxt_obs, obs)
         reward = jnp.where(alive, reward, 0.0)
@@ -78,16 +89,28 @@ def rollout(model, model_params, act: ActFn, obs: jax.Array, q: jax.Array, qd: j
         return (nxt_carry, nxt_obs, nxt_action, nxt_alive), out
 
     (carry, last_obs, last_action, alive_last), (rewards, masks, logps) = jax.lax.scan(
-        step, (carry, obs, action, alive), jax.random.split(key, horizon))
+        step, (carry, obs, action, alive), jax.random.split(key, horizon)
+    )
     time_last = lambda x: jnp.moveaxis(x, 0, -1)  # noqa: E731
-    return Rollout(first_action=action,
-                   logp=jnp.concatenate([logp[:, None], time_last(logps)], axis=-1),
-                   reward=time_last(rewards), discount_mask=time_last(masks),
-                   last_obs=last_obs, last_action=last_action, alive_last=alive_last)
+    return Rollout(
+        first_action=action,
+        logp=jnp.concatenate([logp[:, None], time_last(logps)], axis=-1),
+        reward=time_last(rewards),
+        discount_mask=time_last(masks),
+        last_obs=last_obs,
+        last_action=last_action,
+        alive_last=alive_last,
+    )
 
 
-def soft_expansion_from(roll: Rollout, first_reward: jax.Array | None, first_discount, alpha,
-                        gamma: float, q_last: jax.Array) -> jax.Array:
+def soft_expansion_from(
+    roll: Rollout,
+    first_reward: jax.Array | None,
+    first_discount,
+    alpha,
+    gamma: float,
+    q_last: jax.Array,
+) -> jax.Array:
     """The soft H-step return of a rollout, via `off_policy_returns` with c = 1.
 
     With `first_reward` given (critic expansion), the window starts one real transition earlier:
@@ -111,9 +134,19 @@ def soft_expansion_from(roll: Rollout, first_reward: jax.Array | None, first_dis
     return off_policy_returns(zeros, v_t, r_t, d_t, jnp.ones_like(zeros))[..., 0]
 
 
-def critic_expansion_particles(model, model_params, act: ActFn, q_target: QFn | None, batch,
-                               alpha, gamma: float, horizon: int, particles: int, key,
-                               chunk: int | None = None) -> jax.Array:
+def critic_expansion_particles(
+    model,
+    model_params,
+    act: ActFn,
+    q_target: QFn | None,
+    batch,
+    alpha,
+    gamma: float,
+    horizon: int,
+    particles: int,
+    key,
+    chunk: int | None = None,
+) -> jax.Array:
     """`particles` samples of the CE target for Q(s, a): r + gamma (Q^H(s', a') -
     alpha log pi(a'|s')), each from its own H-step rollout from the real successor s'. `batch`
     is a Transition [B]; returns [P, B]. With `q_target` None nothing is bootstrapped after
@@ -123,10 +156,22 @@ def critic_expansion_particles(model, model_params, act: ActFn, q_target: QFn | 
     first_discount = gamma * alive
 
     def one(key):
-        roll = rollout(model, model_params, act, batch.next_obs, batch.next_q, batch.next_qd,
-                       horizon, key, alive)
-        q_last = q_target(roll.last_obs, roll.last_action) if q_target is not None \
+        roll = rollout(
+            model,
+            model_params,
+            act,
+            batch.next_obs,
+            batch.next_q,
+            batch.next_qd,
+            horizon,
+            key,
+            alive,
+        )
+        q_last = (
+            q_target(roll.last_obs, roll.last_action)
+            if q_target is not None
             else jnp.zeros(roll.alive_last.shape)
+        )
         return soft_expansion_from(roll, batch.reward, first_discount, alpha, gamma, q_last)
 
     keys = jax.random.split(key, particles)
@@ -135,16 +180,37 @@ def critic_expansion_particles(model, model_params, act: ActFn, q_target: QFn | 
     return jax.lax.map(one, keys, batch_size=chunk)
 
 
-def critic_expansion_target(model, model_params, act: ActFn, q_target: QFn, batch, alpha,
-                            gamma: float, horizon: int, particles: int, key) -> jax.Array:
+def critic_expansion_target(
+    model,
+    model_params,
+    act: ActFn,
+    q_target: QFn,
+    batch,
+    alpha,
+    gamma: float,
+    horizon: int,
+    particles: int,
+    key,
+) -> jax.Array:
     """CE target for Q(s, a): the mean of `critic_expansion_particles` over its P particles.
     Returns [B] (no gradient is meant to flow through it)."""
-    return critic_expansion_particles(model, model_params, act, q_target, batch, alpha, gamma,
-                                      horizon, particles, key).mean(0)
+    return critic_expansion_particles(
+        model, model_params, act, q_target, batch, alpha, gamma, horizon, particles, key
+    ).mean(0)
 
 
-def actor_expansion_objective(model, model_params, act: ActFn, q_fn: QFn, batch, alpha,
-                              gamma: float, horizon: int, particles: int, key):
+def actor_expansion_objective(
+    model,
+    model_params,
+    act: ActFn,
+    q_fn: QFn,
+    batch,
+    alpha,
+    gamma: float,
+    horizon: int,
+    particles: int,
+    key,
+):
     """AE objective: E[alpha log pi(a|s) - Q^H(s, a)] / (H + 1), differentiating through the
     model and the reparameterised actions, averaged over `particles`. Returns (loss [],
     log pi(a_0|s_0) [P, B])."""
@@ -162,8 +228,9 @@ def actor_expansion_objective(model, model_params, act: ActFn, q_fn: QFn, batch,
     return per_sample.mean() / (horizon + 1), logp0
 
 
-def retrace_target(window, act: ActFn, q_target: QFn, log_pi: LogPiFn, alpha, gamma: float,
-                   lambda_: float, key) -> jax.Array:
+def retrace_target(
+    window, act: ActFn, q_target: QFn, log_pi: LogPiFn, alpha, gamma: float, lambda_: float, key
+) -> jax.Array:
     """Retrace target for Q(s_0, a_0) from replay windows (model-free), one sample of V.
 
     `window` is a Transition [B, K] of K = H + 1 consecutive transitions j = 0..K-1. In the
@@ -174,10 +241,14 @@ def retrace_target(window, act: ActFn, q_target: QFn, log_pi: LogPiFn, alpha, ga
     window never follows into the next episode. Returns [B].
     """
     next_action, next_logp = act(window.next_obs, key)
-    v_t = q_target(window.next_obs, next_action) - alpha * next_logp              # [B, K]
-    q_t = q_target(window.obs[:, 1:], window.action[:, 1:])                       # [B, K-1]
+    v_t = q_target(window.next_obs, next_action) - alpha * next_logp  # [B, K]
+    q_t = q_target(window.obs[:, 1:], window.action[:, 1:])  # [B, K-1]
     ended = jnp.logical_or(window.terminated[:, :-1], window.truncated[:, :-1])
-    c_t = retrace_traces(log_pi(window.obs[:, 1:], window.action[:, 1:]),
-                         window.behaviour_logp[:, 1:], ended, lambda_)
+    c_t = retrace_traces(
+        log_pi(window.obs[:, 1:], window.action[:, 1:]),
+        window.behaviour_logp[:, 1:],
+        ended,
+        lambda_,
+    )
     discount_t = gamma * (1.0 - window.terminated)
     return off_policy_returns(q_t, v_t, window.reward, discount_t, c_t)[:, 0]

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import time
 import traceback
-from datetime import datetime, timezone
+from collections.abc import Callable
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -17,13 +17,13 @@ from vebench.train import TrainResult, make_train
 
 
 def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+    return datetime.now(UTC).isoformat(timespec="seconds")
 
 
 # Metrics of the interval in which a seed diverged that are still recorded: the evaluation of
 # its last finite parameters (the policy the run stopped with) and the divergence flag.
 KEPT_AT_DIVERGENCE = ("eval_return", "diverged")
-NOT_TIDY = ("env_steps", "diverged_step")   # the x axis, and a field of the run row
+NOT_TIDY = ("env_steps", "diverged_step")  # the x axis, and a field of the run row
 
 
 def divergence(result: TrainResult, j: int) -> tuple[int | None, int]:
@@ -47,26 +47,59 @@ def tidy_metrics(result: TrainResult, ids: list[str]) -> pd.DataFrame:
         for name, values in result.metrics.items():
             if name in NOT_TIDY:
                 continue
-            frames.append(pd.DataFrame({"run_id": rid, "env_step": steps[:stop], "metric": name,
-                                        "value": values[:stop, j].astype(float)}))
+            frames.append(
+                pd.DataFrame(
+                    {
+                        "run_id": rid,
+                        "env_step": steps[:stop],
+                        "metric": name,
+                        "value": values[:stop, j].astype(float),
+                    }
+                )
+            )
             if diverged_at is not None and name in KEPT_AT_DIVERGENCE:
-                frames.append(pd.DataFrame({"run_id": [rid], "env_step": [diverged_at],
-                                            "metric": [name],
-                                            "value": [float(values[stop, j])]}))
+                frames.append(
+                    pd.DataFrame(
+                        {
+                            "run_id": [rid],
+                            "env_step": [diverged_at],
+                            "metric": [name],
+                            "value": [float(values[stop, j])],
+                        }
+                    )
+                )
     return pd.concat(frames, ignore_index=True)
 
 
-def run_rows(spec: RunSpec, seeds: list[int], result: TrainResult | None, *, started: str,
-             wall_s: float, prov: dict, error: str | None = None,
-             tags: dict | None = None) -> list[dict]:
+def run_rows(
+    spec: RunSpec,
+    seeds: list[int],
+    result: TrainResult | None,
+    *,
+    started: str,
+    wall_s: float,
+    prov: dict,
+    error: str | None = None,
+    tags: dict | None = None,
+) -> list[dict]:
     """One runs-table row per seed: spec, seed, status, provenance, wall times and `tags` (the
     suite and scale that asked for the run; empty strings for `vebench train`)."""
     rows = []
     for j, seed in enumerate(seeds):
-        row = {"run_id": run_id(spec, seed), "seed": seed, "method": spec.method, **spec.to_dict(),
-               **prov, "started_at": started, "finished_at": _now(), "wall_s": wall_s,
-               "program_seeds": ",".join(map(str, seeds)),
-               "suite": "", "scale": "", **(tags or {})}
+        row = {
+            "run_id": run_id(spec, seed),
+            "seed": seed,
+            "method": spec.method,
+            **spec.to_dict(),
+            **prov,
+            "started_at": started,
+            "finished_at": _now(),
+            "wall_s": wall_s,
+            "program_seeds": ",".join(map(str, seeds)),
+            "suite": "",
+            "scale": "",
+            **(tags or {}),
+        }
         row["hidden"] = str(spec.hidden)
         row["model_hidden"] = str(spec.model_hidden)
         if result is None:
@@ -74,20 +107,28 @@ def run_rows(spec: RunSpec, seeds: list[int], result: TrainResult | None, *, sta
         else:
             diverged_at, stop = divergence(result, j)
             last = min(stop, len(result.metrics["eval_return"]) - 1)
-            row.update(status="diverged" if diverged_at is not None else "complete", error="",
-                       diverged_at_step=diverged_at,
-                       final_return=float(result.metrics["eval_return"][last, j]),
-                       env_steps=int(diverged_at if diverged_at is not None
-                                     else result.metrics["env_steps"][-1, j]),
-                       compile_s=result.compile_s,
-                       **{f"{phase}_s": t for phase, t in result.phase_s.items()})
+            row.update(
+                status="diverged" if diverged_at is not None else "complete",
+                error="",
+                diverged_at_step=diverged_at,
+                final_return=float(result.metrics["eval_return"][last, j]),
+                env_steps=int(
+                    diverged_at if diverged_at is not None else result.metrics["env_steps"][-1, j]
+                ),
+                compile_s=result.compile_s,
+                **{f"{phase}_s": t for phase, t in result.phase_s.items()},
+            )
         rows.append(row)
     return rows
 
 
-def train_and_record(spec: RunSpec, seeds: list[int], out: Path,
-                     on_interval: Callable[[int, dict], None] | None = None,
-                     tags: dict | None = None) -> list[dict]:
+def train_and_record(
+    spec: RunSpec,
+    seeds: list[int],
+    out: Path,
+    on_interval: Callable[[int, dict], None] | None = None,
+    tags: dict | None = None,
+) -> list[dict]:
     """Train `seeds` of `spec` as one program and write every run to `out`.
 
     A run that raises is recorded with status 'failed' and its error; nothing is re-raised
@@ -101,15 +142,23 @@ def train_and_record(spec: RunSpec, seeds: list[int], out: Path,
     except KeyboardInterrupt:
         raise
     except Exception as exc:  # a failed run is a result, recorded with its error
-        rows = run_rows(spec, seeds, None, started=started, wall_s=time.perf_counter() - t0,
-                        prov=prov, error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}",
-                        tags=tags)
+        rows = run_rows(
+            spec,
+            seeds,
+            None,
+            started=started,
+            wall_s=time.perf_counter() - t0,
+            prov=prov,
+            error=f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=5)}",
+            tags=tags,
+        )
         for row in rows:
             results.write_run(out, row, pd.DataFrame(columns=list(results.METRIC_COLUMNS)))
         results.consolidate(out)
         return rows
-    rows = run_rows(spec, seeds, result, started=started, wall_s=time.perf_counter() - t0,
-                    prov=prov, tags=tags)
+    rows = run_rows(
+        spec, seeds, result, started=started, wall_s=time.perf_counter() - t0, prov=prov, tags=tags
+    )
     metrics = tidy_metrics(result, [r["run_id"] for r in rows])
     for row in rows:
         results.write_run(out, row, metrics[metrics.run_id == row["run_id"]])

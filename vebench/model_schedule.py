@@ -29,8 +29,9 @@ class ModelSchedule:
     learning_rate: float
     min_minibatches_per_step: int = 0
 
-    def minibatches(self, replay_transitions: int, epochs: float, batch_size: int,
-                    minimum: int = 0) -> int:
+    def minibatches(
+        self, replay_transitions: int, epochs: float, batch_size: int, minimum: int = 0
+    ) -> int:
         """floor(N / batch_size * epochs), at least `minimum`."""
         return max(minimum, math.floor(replay_transitions / batch_size * epochs))
 
@@ -38,21 +39,33 @@ class ModelSchedule:
         return self.minibatches(replay_transitions, self.pretrain_epochs, batch_size)
 
     def step_minibatches(self, replay_transitions: int, batch_size: int) -> int:
-        return self.minibatches(replay_transitions, self.epochs_per_step, batch_size,
-                                self.min_minibatches_per_step)
+        return self.minibatches(
+            replay_transitions, self.epochs_per_step, batch_size, self.min_minibatches_per_step
+        )
 
 
 MODEL_SCHEDULES = {
-    "paper": ModelSchedule("paper", pretrain_epochs=200.0, epochs_per_step=1.0,
-                           learning_rate=3e-4),
-    "cpu": ModelSchedule("cpu", pretrain_epochs=10.0, epochs_per_step=0.05, learning_rate=1e-3,
-                         min_minibatches_per_step=1),
+    "paper": ModelSchedule("paper", pretrain_epochs=200.0, epochs_per_step=1.0, learning_rate=3e-4),
+    "cpu": ModelSchedule(
+        "cpu",
+        pretrain_epochs=10.0,
+        epochs_per_step=0.05,
+        learning_rate=1e-3,
+        min_minibatches_per_step=1,
+    ),
 }
 SCHEDULE_NAMES = tuple(MODEL_SCHEDULES)
 
 
-def run_minibatches(schedule: ModelSchedule, *, steps: int, num_envs: int, min_replay: int,
-                    replay_size: int, batch_size: int) -> int:
+def run_minibatches(
+    schedule: ModelSchedule,
+    *,
+    steps: int,
+    num_envs: int,
+    min_replay: int,
+    replay_size: int,
+    batch_size: int,
+) -> int:
     """Model minibatches of a whole run under `schedule`, with the trainer's budget arithmetic
     (`vebench.train.Trainer`): prefill ceil(min_replay / E) rows, then one row of E transitions
     per collection step, the replay capped at replay_size // E rows."""

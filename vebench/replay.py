@@ -21,7 +21,7 @@ HOLDOUT_EVERY = 10
 @struct.dataclass
 class Replay:
     data: Transition
-    ptr: jax.Array   # next ring row to write, int32 []
+    ptr: jax.Array  # next ring row to write, int32 []
     size: jax.Array  # rows filled, int32 []
 
     @property
@@ -69,8 +69,9 @@ def sample(replay: Replay, key: jax.Array, batch_size: int) -> Transition:
     return jax.tree.map(lambda x: x[:, 0], sample_windows(replay, key, batch_size, 1))
 
 
-def sample_split(replay: Replay, key: jax.Array, shape: tuple[int, ...], holdout: bool
-                 ) -> Transition:
+def sample_split(
+    replay: Replay, key: jax.Array, shape: tuple[int, ...], holdout: bool
+) -> Transition:
     """Uniform transitions from the training split (or the held-out split). Leaves [*shape, ...].
 
     Rows filled are ring positions [0, size); held-out rows are those with p % 10 == 9.

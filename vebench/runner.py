@@ -15,11 +15,10 @@ One runner at a time per DIR (DIR/.staging is its scratch space, cleared when it
 from __future__ import annotations
 
 import dataclasses
-import json
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from vebench import results
 from vebench.suite import Scale, SeedGroup
@@ -34,7 +33,8 @@ class GroupPlan:
     group: SeedGroup
     done: tuple[int, ...]
     todo: tuple[int, ...]
-    failed_before: tuple[int, ...]   # in `todo`: recorded as failed, trained again
+    failed_before: tuple[int, ...]  # in `todo`: recorded as failed, trained again
+    damaged: tuple[int, ...] = ()  # in `todo`: recorded but failing the store's check
 
 
 @dataclasses.dataclass
@@ -42,35 +42,37 @@ class Summary:
     complete: int = 0
     diverged: int = 0
     failed: int = 0
-    skipped: int = 0     # already done in DIR
+    skipped: int = 0  # already done in DIR
 
     @property
     def exit_code(self) -> int:
         return 1 if self.failed else 0
 
     def line(self) -> str:
-        return (f"{self.complete} complete, {self.diverged} diverged, {self.failed} failed, "
-                f"{self.skipped} skipped (already in DIR)")
-
-
-def _status(out: Path, rid: str) -> str | None:
-    path = out / "runs" / f"{rid}.json"
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text()).get("status")
-    except (OSError, json.JSONDecodeError):
-        return None   # unreadable (not written by the store's atomic rename): train again
+        return (
+            f"{self.complete} complete, {self.diverged} diverged, {self.failed} failed, "
+            f"{self.skipped} skipped (already in DIR)"
+        )
 
 
 def plan(scale: Scale, out: Path) -> list[GroupPlan]:
-    """Every group of `scale` with its done / to-train seeds in `out`; reads, writes nothing."""
+    """Every group of `scale` with its done / to-train seeds in `out`; reads, writes nothing.
+    A run whose files fail the store's check (`results.read_store`) is not done."""
+    store = results.read_store(Path(out))
+    damaged = {d.run_id for d in store.damaged}
     plans = []
     for g in scale.groups:
-        status = {s: _status(Path(out), rid) for s, rid in zip(g.seeds, g.run_ids())}
-        plans.append(GroupPlan(g, tuple(s for s in g.seeds if status[s] in DONE),
-                               tuple(s for s in g.seeds if status[s] not in DONE),
-                               tuple(s for s in g.seeds if status[s] == "failed")))
+        ids = dict(zip(g.seeds, g.run_ids(), strict=True))
+        status = {s: store.rows.get(rid, {}).get("status") for s, rid in ids.items()}
+        plans.append(
+            GroupPlan(
+                g,
+                tuple(s for s in g.seeds if status[s] in DONE),
+                tuple(s for s in g.seeds if status[s] not in DONE),
+                tuple(s for s in g.seeds if status[s] == "failed"),
+                tuple(s for s in g.seeds if ids[s] in damaged),
+            )
+        )
     return plans
 
 
@@ -84,16 +86,21 @@ def _seeds(seeds) -> str:
 def format_plan(scale: Scale, plans: list[GroupPlan], out: Path) -> str:
     """The plan as text: one line per group, then the totals."""
     width = len(str(len(plans)))
-    lines = [f"suite {scale.suite}, scale {scale.name}: {len(plans)} seed groups, "
-             f"{scale.runs} runs, into {out}"]
+    lines = [
+        f"suite {scale.suite}, scale {scale.name}: {len(plans)} seed groups, "
+        f"{scale.runs} runs, into {out}"
+    ]
     for i, p in enumerate(plans, 1):
         state = "done" if not p.todo else f"train seeds {_seeds(p.todo)}"
         if p.todo and p.done:
             state += f" (done {_seeds(p.done)}; the group is trained in full)"
         if p.failed_before:
             state += f" (failed before: {_seeds(p.failed_before)})"
-        lines.append(f"  [{i:>{width}}/{len(plans)}] {p.group.label}, seeds "
-                     f"{_seeds(p.group.seeds)}: {state}")
+        if p.damaged:
+            state += f" (damaged: {_seeds(p.damaged)}; retrained)"
+        lines.append(
+            f"  [{i:>{width}}/{len(plans)}] {p.group.label}, seeds {_seeds(p.group.seeds)}: {state}"
+        )
     todo = sum(len(p.todo) for p in plans)
     lines.append(f"{scale.runs - todo} of {scale.runs} runs done, {todo} to train")
     return "\n".join(lines)
@@ -129,31 +136,44 @@ def _train_group(p: GroupPlan, out: Path, on_interval, suite: str, scale: str) -
 def run_scale(scale: Scale, out: Path, echo: Callable[[str], None]) -> Summary:
     """Train every run of `scale` not done in `out`, with progress through `echo`."""
     out = Path(out)
-    shutil.rmtree(out / ".staging", ignore_errors=True)   # a killed runner's leftovers
+    shutil.rmtree(out / ".staging", ignore_errors=True)  # a killed runner's leftovers
     plans = plan(scale, out)
     summary = Summary(skipped=sum(len(p.done) for p in plans))
     total = sum(len(p.todo) for p in plans)
     todo = [(i, p) for i, p in enumerate(plans, 1) if p.todo]
-    echo(f"suite {scale.suite}, scale {scale.name}: {scale.runs} runs in {len(plans)} seed "
-         f"groups; {summary.skipped} done in {out}, {total} to train")
+    echo(
+        f"suite {scale.suite}, scale {scale.name}: {scale.runs} runs in {len(plans)} seed "
+        f"groups; {summary.skipped} done in {out}, {total} to train"
+    )
+    for damage in results.read_store(out).damaged:
+        echo(f"  {damage.line()}: it is trained again if it belongs to this scale")
     t0, finished = time.perf_counter(), 0
     for i, p in todo:
         elapsed = time.perf_counter() - t0
         eta = _duration(elapsed / finished * (total - finished)) if finished else "-"
-        echo(f"[runs {finished}/{total}] group {i}/{len(plans)}: {p.group.label}, seeds "
-             f"{_seeds(p.todo)} | elapsed {_duration(elapsed)} | ETA {eta}")
+        echo(
+            f"[runs {finished}/{total}] group {i}/{len(plans)}: {p.group.label}, seeds "
+            f"{_seeds(p.todo)} | elapsed {_duration(elapsed)} | ETA {eta}"
+        )
 
         def on_interval(k: int, row: dict, spec=p.group.spec) -> None:
             returns = ", ".join(f"{r:.1f}" for r in row["eval_return"])
-            echo(f"  interval {k + 1}/{spec.evals}: env steps {int(row['env_steps'][0])}, "
-                 f"eval return [{returns}], {row['time_train_s'][0]:.1f}s")
+            echo(
+                f"  interval {k + 1}/{spec.evals}: env steps {int(row['env_steps'][0])}, "
+                f"eval return [{returns}], {row['time_train_s'][0]:.1f}s"
+            )
 
         for row in _train_group(p, out, on_interval, scale.suite, scale.name):
             setattr(summary, row["status"], getattr(summary, row["status"]) + 1)
-            detail = row["error"].splitlines()[0] if row["status"] == "failed" else \
-                f"final return {row['final_return']:.1f}"
-            echo(f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
-                 f"wall {row['wall_s']:.0f}s")
+            detail = (
+                row["error"].splitlines()[0]
+                if row["status"] == "failed"
+                else f"final return {row['final_return']:.1f}"
+            )
+            echo(
+                f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
+                f"wall {row['wall_s']:.0f}s"
+            )
         finished += len(p.todo)
     if out.is_dir():
         results.consolidate(out)

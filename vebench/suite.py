@@ -35,6 +35,7 @@ import dataclasses
 import itertools
 import os
 import tomllib
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -75,8 +76,11 @@ class SeedGroup:
         for each of P particles. It ignores that a simulator step costs more than a network
         pass and that AE also differentiates through the rollout; collection is not counted."""
         s = self.spec
-        analysis = s.evals * s.tv_samples * s.tv_particles * (s.tv_mc_steps + sum(s.tv_horizons)) \
-            if s.tv_horizons else 0
+        analysis = (
+            s.evals * s.tv_samples * s.tv_particles * (s.tv_mc_steps + sum(s.tv_horizons))
+            if s.tv_horizons
+            else 0
+        )
         return float(self.updates * s.batch_size * (1 + s.horizon * s.particles) + analysis)
 
 
@@ -101,20 +105,26 @@ class Scale:
     def cost(self) -> float:
         return sum(g.cost * len(g.seeds) for g in self.groups)
 
-    def only(self, filters: dict[str, tuple[str, ...]]) -> "Scale":
+    def only(self, filters: dict[str, tuple[str, ...]]) -> Scale:
         """The groups whose spec matches every filter: field -> allowed values, compared as
         text (``{"env": ("hopper",), "horizon": ("0", "5")}``). Raises `SuiteError` for an
         unknown field or a filter that leaves no group."""
         for key in filters:
             if key not in _FIELD_TYPES:
-                raise SuiteError(f"--only: unknown field {key!r}; allowed: "
-                                 f"{', '.join(sorted(_FIELD_TYPES))}")
-        kept = tuple(g for g in self.groups
-                     if all(_text(getattr(g.spec, k)) in v for k, v in filters.items()))
+                raise SuiteError(
+                    f"--only: unknown field {key!r}; allowed: {', '.join(sorted(_FIELD_TYPES))}"
+                )
+        kept = tuple(
+            g
+            for g in self.groups
+            if all(_text(getattr(g.spec, k)) in v for k, v in filters.items())
+        )
         if not kept:
             shown = " ".join(f"{k}={','.join(v)}" for k, v in filters.items())
-            raise SuiteError(f"--only {shown}: no seed group of {self.suite}/{self.name} "
-                             "matches; see `vebench run ... --dry-run` for the groups")
+            raise SuiteError(
+                f"--only {shown}: no seed group of {self.suite}/{self.name} "
+                "matches; see `vebench run ... --dry-run` for the groups"
+            )
         return dataclasses.replace(self, groups=kept)
 
 
@@ -125,15 +135,46 @@ def _text(value: Any) -> str:
     return str(value)
 
 
+def _split_values(text: str) -> list[str]:
+    """'0,5' -> ['0', '5']; '[32,32],[64,64]' -> ['32,32', '64,64'] (a list-valued field's
+    values in brackets, their commas kept)."""
+    values, depth, current = [], 0, ""
+    for ch in text:
+        if ch == "[":
+            depth += 1
+        elif ch == "]":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            values.append(current)
+            current = ""
+            continue
+        if depth < 0:
+            raise SuiteError(f"--only value {text!r} has an unmatched ']'")
+        current += ch if ch not in "[]" else ""
+    if depth != 0:
+        raise SuiteError(f"--only value {text!r} has an unmatched '['")
+    return [v.strip() for v in values + [current]]
+
+
 def parse_only(items: list[str]) -> dict[str, tuple[str, ...]]:
-    """``["env=hopper", "horizon=0,5"]`` -> ``{"env": ("hopper",), "horizon": ("0", "5")}``."""
+    """``["env=hopper", "horizon=0,5"]`` -> ``{"env": ("hopper",), "horizon": ("0", "5")}``.
+    List-valued fields take bracketed values: ``hidden=[32,32],[64,64]``. A field given twice
+    is refused (its filters would contradict or be ambiguous)."""
     filters: dict[str, tuple[str, ...]] = {}
     for item in items:
         key, sep, values = item.partition("=")
-        if not sep or not key.strip() or not values.strip():
-            raise SuiteError(f"--only {item!r}; allowed: FIELD=VALUE[,VALUE...], e.g. "
-                             "env=inverted_pendulum or horizon=0,5")
-        filters[key.strip()] = tuple(v.strip() for v in values.split(","))
+        key = key.strip()
+        if not sep or not key or not values.strip():
+            raise SuiteError(
+                f"--only {item!r}; allowed: FIELD=VALUE[,VALUE...], e.g. "
+                "env=inverted_pendulum, horizon=0,5 or hidden=[32,32]"
+            )
+        if key in filters:
+            raise SuiteError(
+                f"--only {key} given twice; allowed: one --only per field with "
+                f"all its values, e.g. {key}=A,B"
+            )
+        filters[key] = tuple(_split_values(values))
     return filters
 
 
@@ -147,16 +188,18 @@ class Suite:
 
     def scale(self, name: str) -> Scale:
         if name not in self.scales:
-            raise SuiteError(f"unknown scale {name!r} for suite {self.name!r}; allowed: "
-                             f"{', '.join(self.scales)}")
+            raise SuiteError(
+                f"unknown scale {name!r} for suite {self.name!r}; allowed: {', '.join(self.scales)}"
+            )
         return self.scales[name]
 
 
 # ----- locating suites ------------------------------------------------------------------------
 def suites_dir() -> Path:
-    """``$VEBENCH_SUITES`` or the repository's ``suites/``."""
+    """``$VEBENCH_SUITES`` or the installed package ``vebench.suites`` (the repository's
+    ``suites/`` folder, installed with the code)."""
     env = os.environ.get("VEBENCH_SUITES")
-    return Path(env) if env else Path(__file__).resolve().parent.parent / "suites"
+    return Path(env) if env else Path(str(resources.files("vebench.suites")))
 
 
 def available() -> list[str]:
@@ -172,8 +215,10 @@ def find(name: str) -> Path:
     candidate = suites_dir() / f"{name}.toml"
     if candidate.is_file():
         return candidate
-    raise SuiteError(f"unknown suite {name!r}; allowed: {', '.join(available()) or '(none)'} "
-                     "or a path to a .toml file")
+    raise SuiteError(
+        f"unknown suite {name!r}; allowed: {', '.join(available()) or '(none)'} "
+        "or a path to a .toml file"
+    )
 
 
 def load(name: str) -> Suite:
@@ -199,8 +244,13 @@ def _shown(path: Path) -> str:
 
 
 _FIELD_TYPES = {f.name: f.type.replace(" | None", "") for f in dataclasses.fields(RunSpec)}
-_TYPE_WORDS = {"int": "an integer", "float": "a number", "str": "a string", "bool": "true or false",
-               "tuple[int, ...]": "a list of integers"}
+_TYPE_WORDS = {
+    "int": "an integer",
+    "float": "a number",
+    "str": "a string",
+    "bool": "true or false",
+    "tuple[int, ...]": "a list of integers",
+}
 
 
 class _Checker:
@@ -217,27 +267,34 @@ class _Checker:
             raise self.error(where, f"expected a table, got {table!r}")
         for key in table:
             if key not in allowed:
-                raise self.error(f"{where}.{key}" if where else key,
-                                 f"unknown key; allowed: {', '.join(allowed)}")
+                raise self.error(
+                    f"{where}.{key}" if where else key,
+                    f"unknown key; allowed: {', '.join(allowed)}",
+                )
         return table
 
     def value(self, key: str, value: Any, where: str) -> Any:
         """A spec field's value, type-checked (and converted: lists to tuples, ints to floats)."""
         if key not in _FIELD_TYPES:
-            raise self.error(where, f"unknown spec key {key!r}; allowed: "
-                                    f"{', '.join(sorted(_FIELD_TYPES))}")
+            raise self.error(
+                where, f"unknown spec key {key!r}; allowed: {', '.join(sorted(_FIELD_TYPES))}"
+            )
         kind = _FIELD_TYPES[key]
-        ok = {"int": isinstance(value, int) and not isinstance(value, bool),
-              "float": isinstance(value, (int, float)) and not isinstance(value, bool),
-              "str": isinstance(value, str), "bool": isinstance(value, bool),
-              "tuple[int, ...]": isinstance(value, list) and all(
-                  isinstance(v, int) and not isinstance(v, bool) for v in value)}[kind]
+        ok = {
+            "int": isinstance(value, int) and not isinstance(value, bool),
+            "float": isinstance(value, (int, float)) and not isinstance(value, bool),
+            "str": isinstance(value, str),
+            "bool": isinstance(value, bool),
+            "tuple[int, ...]": isinstance(value, list)
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in value),
+        }[kind]
         if not ok:
             raise self.error(where, f"{value!r} is not {_TYPE_WORDS[kind]}")
         if key in CHOICES and value not in CHOICES[key]:
             raise self.error(where, f"unknown {key} {value!r}; allowed: {', '.join(CHOICES[key])}")
-        return tuple(value) if kind.startswith("tuple") else float(value) if kind == "float" \
-            else value
+        return (
+            tuple(value) if kind.startswith("tuple") else float(value) if kind == "float" else value
+        )
 
     def fields(self, table: Any, where: str) -> dict:
         if not isinstance(table, dict):
@@ -264,37 +321,55 @@ class _Checker:
     def seeds(self, value: Any, where: str) -> tuple[int, ...]:
         if isinstance(value, int) and not isinstance(value, bool) and value > 0:
             return tuple(range(value))
-        if (isinstance(value, list) and value and len(set(value)) == len(value)
-                and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)):
+        if (
+            isinstance(value, list)
+            and value
+            and len(set(value)) == len(value)
+            and all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)
+        ):
             return tuple(value)
-        raise self.error(where, f"{value!r}; allowed: a positive integer N (seeds 0..N-1) or a "
-                                "list of distinct non-negative integers")
+        raise self.error(
+            where,
+            f"{value!r}; allowed: a positive integer N (seeds 0..N-1) or a "
+            "list of distinct non-negative integers",
+        )
 
 
 # ----- expansion ------------------------------------------------------------------------------
 def _label(spec: RunSpec, varying: set[str]) -> str:
     """'sac-ce-oracle H=5 P=1 on hopper' plus the other fields that vary in the suite, where
     they are not at their default."""
-    shown = [k for k in sorted(varying - set(SHOWN))
-             if getattr(DEFAULT_SPEC, k) is None or getattr(spec, k) != getattr(DEFAULT_SPEC, k)]
+    shown = [
+        k
+        for k in sorted(varying - set(SHOWN))
+        if getattr(DEFAULT_SPEC, k) is None or getattr(spec, k) != getattr(DEFAULT_SPEC, k)
+    ]
     extra = "".join(f" {k}={getattr(spec, k)}" for k in shown)
     return f"{spec.method} H={spec.horizon} P={spec.particles} on {spec.env}{extra}"
 
 
-def expand(check: _Checker, where: str, seeds: tuple[int, ...], fixed: dict, grid: dict,
-           methods: list[dict]) -> list[SeedGroup]:
+def expand(
+    check: _Checker,
+    where: str,
+    seeds: tuple[int, ...],
+    fixed: dict,
+    grid: dict,
+    methods: list[dict],
+) -> list[SeedGroup]:
     """The seed groups of one scale, in run order (grid points outer, method rows inner)."""
     in_rows = set().union(*methods)
     for key in grid:
         if key in fixed or key in in_rows:
             other = "fixed" if key in fixed else "methods"
-            raise check.error(f"{where} grid.{key}", f"is also set in {other}; a field is "
-                                                     "either a grid axis or fixed / per method")
+            raise check.error(
+                f"{where} grid.{key}",
+                f"is also set in {other}; a field is either a grid axis or fixed / per method",
+            )
     varying = set(grid) | in_rows
     groups: dict[RunSpec, SeedGroup] = {}
     for point in itertools.product(*grid.values()):
         for row in methods:
-            fields = {**fixed, **row, **dict(zip(grid, point))}
+            fields = {**fixed, **row, **dict(zip(grid, point, strict=True))}
             try:
                 spec = RunSpec.from_dict(fields).resolve()
             except SpecError as exc:
@@ -311,8 +386,9 @@ def _build(path: Path, data: dict) -> Suite:
         if not isinstance(data.get(key, ""), str):
             raise check.error(key, f"{data[key]!r} is not a string")
     if "scales" not in data or not data["scales"]:
-        raise check.error("scales", "a suite needs at least one scale; allowed: "
-                                    f"{', '.join(SCALES)}")
+        raise check.error(
+            "scales", f"a suite needs at least one scale; allowed: {', '.join(SCALES)}"
+        )
     base_fixed = check.fields(data.get("fixed", {}), "fixed")
     base_grid = check.grid(data.get("grid", {}), "grid")
     base_methods = check.methods(data["methods"], "methods") if "methods" in data else [{}]
@@ -331,9 +407,17 @@ def _build(path: Path, data: dict) -> Suite:
             raise check.error(f"{where}.seeds", "missing; set seeds for the suite or the scale")
         fixed = {**base_fixed, **check.fields(table.get("fixed", {}), f"{where}.fixed")}
         grid = {**base_grid, **check.grid(table.get("grid", {}), f"{where}.grid")}
-        methods = check.methods(table["methods"], f"{where}.methods") if "methods" in table \
+        methods = (
+            check.methods(table["methods"], f"{where}.methods")
+            if "methods" in table
             else base_methods
+        )
         groups = expand(check, where, seeds, fixed, grid, methods)
         scales[name] = Scale(path.stem, name, str(table.get("description", "")), tuple(groups))
-    return Suite(path.stem, path, str(data.get("description", "")), str(data.get("paper", "")),
-                 {s: scales[s] for s in SCALES if s in scales})
+    return Suite(
+        path.stem,
+        path,
+        str(data.get("description", "")),
+        str(data.get("paper", "")),
+        {s: scales[s] for s in SCALES if s in scales},
+    )

@@ -29,9 +29,18 @@ def wasserstein_1d(x: jax.Array, y: jax.Array) -> jax.Array:
     return jnp.abs(jnp.sort(x, axis=0) - jnp.sort(y, axis=0)).mean(0)
 
 
-def target_statistics(model, act, q_target, batch, alpha, gamma: float,
-                      horizons: tuple[int, ...], particles: int, mc_steps: int, key
-                      ) -> dict[str, jax.Array]:
+def target_statistics(
+    model,
+    act,
+    q_target,
+    batch,
+    alpha,
+    gamma: float,
+    horizons: tuple[int, ...],
+    particles: int,
+    mc_steps: int,
+    key,
+) -> dict[str, jax.Array]:
     """The statistics above as scalars: 'wasserstein_h{H}', 'target_mean_h{H}',
     'target_var_h{H}' for each H in `horizons`, and 'mc_mean', 'mc_var'. batch: a Transition
     [B] of replay samples; model: the oracle (`OracleDynamics`); act and q_target: the policy
@@ -39,12 +48,14 @@ def target_statistics(model, act, q_target, batch, alpha, gamma: float,
     most `ROLLOUTS_AT_ONCE` rollouts (samples x particles) at a time, to bound memory."""
     chunk = max(1, ROLLOUTS_AT_ONCE // batch.reward.shape[0])
     mc_key, key = jax.random.split(key)
-    mc = critic_expansion_particles(model, None, act, None, batch, alpha, gamma, mc_steps,
-                                    particles, mc_key, chunk)                    # [P, B]
+    mc = critic_expansion_particles(
+        model, None, act, None, batch, alpha, gamma, mc_steps, particles, mc_key, chunk
+    )  # [P, B]
     out = {"mc_mean": mc.mean(0).mean(), "mc_var": mc.var(0).mean()}
-    for h, h_key in zip(horizons, jax.random.split(key, len(horizons))):
-        targets = critic_expansion_particles(model, None, act, q_target, batch, alpha, gamma,
-                                             h, particles, h_key, chunk)
+    for h, h_key in zip(horizons, jax.random.split(key, len(horizons)), strict=True):
+        targets = critic_expansion_particles(
+            model, None, act, q_target, batch, alpha, gamma, h, particles, h_key, chunk
+        )
         out[f"wasserstein_h{h}"] = wasserstein_1d(mc, targets).mean()
         out[f"target_mean_h{h}"] = targets.mean(0).mean()
         out[f"target_var_h{h}"] = targets.var(0).mean()

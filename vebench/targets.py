@@ -19,8 +19,9 @@ def td_target(r_t: jax.Array, discount_t: jax.Array, v_t: jax.Array) -> jax.Arra
     return r_t + discount_t * v_t
 
 
-def off_policy_returns(q_t: jax.Array, v_t: jax.Array, r_t: jax.Array, discount_t: jax.Array,
-                       c_t: jax.Array) -> jax.Array:
+def off_policy_returns(
+    q_t: jax.Array, v_t: jax.Array, r_t: jax.Array, discount_t: jax.Array, c_t: jax.Array
+) -> jax.Array:
     """General off-policy returns from Q and V (Retrace when c_t = lambda * min(1, pi/mu)).
 
     Args:
@@ -37,8 +38,10 @@ def off_policy_returns(q_t: jax.Array, v_t: jax.Array, r_t: jax.Array, discount_
     """
     K = r_t.shape[-1]
     if v_t.shape[-1] != K or discount_t.shape[-1] != K:
-        raise ValueError(f"v_t, r_t, discount_t need the same length K; got {v_t.shape}, "
-                         f"{r_t.shape}, {discount_t.shape}")
+        raise ValueError(
+            f"v_t, r_t, discount_t need the same length K; got {v_t.shape}, "
+            f"{r_t.shape}, {discount_t.shape}"
+        )
     if q_t.shape[-1] != K - 1 or c_t.shape[-1] != K - 1:
         raise ValueError(f"q_t and c_t need length K-1 = {K - 1}; got {q_t.shape}, {c_t.shape}")
     last = r_t[..., -1] + discount_t[..., -1] * v_t[..., -1]
@@ -46,7 +49,9 @@ def off_policy_returns(q_t: jax.Array, v_t: jax.Array, r_t: jax.Array, discount_
         return last[..., None]
     time_first = lambda x: jnp.moveaxis(x, -1, 0)  # noqa: E731
     # Inputs of step t (t = K-2 ... 0): r_{t+1}, discount_{t+1}, v_{t+1}, q_{t+1}, c_{t+1}.
-    xs = tuple(time_first(x) for x in (r_t[..., :-1], discount_t[..., :-1], v_t[..., :-1], q_t, c_t))
+    xs = tuple(
+        time_first(x) for x in (r_t[..., :-1], discount_t[..., :-1], v_t[..., :-1], q_t, c_t)
+    )
 
     def backward(g_next, x):
         r, d, v, q, c = x
@@ -57,8 +62,9 @@ def off_policy_returns(q_t: jax.Array, v_t: jax.Array, r_t: jax.Array, discount_
     return jnp.concatenate([jnp.moveaxis(gs, 0, -1), last[..., None]], axis=-1)
 
 
-def retrace_traces(log_pi_t: jax.Array, log_mu_t: jax.Array, cut_t: jax.Array,
-                   lambda_: float = 1.0) -> jax.Array:
+def retrace_traces(
+    log_pi_t: jax.Array, log_mu_t: jax.Array, cut_t: jax.Array, lambda_: float = 1.0
+) -> jax.Array:
     """Retrace traces c_t = lambda * min(1, pi(a_t|s_t) / mu(a_t|s_t)), zero where `cut_t`.
 
     `cut_t` marks steps whose transition must not be followed (the previous transition ended an
@@ -68,8 +74,9 @@ def retrace_traces(log_pi_t: jax.Array, log_mu_t: jax.Array, cut_t: jax.Array,
     return jnp.where(cut_t, 0.0, lambda_ * ratio)
 
 
-def soft_value_expansion(r_t: jax.Array, discount_t: jax.Array, entropy_bonus_t: jax.Array,
-                         v_last: jax.Array) -> jax.Array:
+def soft_value_expansion(
+    r_t: jax.Array, discount_t: jax.Array, entropy_bonus_t: jax.Array, v_last: jax.Array
+) -> jax.Array:
     """The H-step soft value expansion Q^H(s_0, a_0) of the paper, written as an explicit sum.
 
     Q^H = r_1 + sum_{t=1}^{K-1} Gamma_t (r_{t+1} + entropy_bonus_t) + Gamma_K v_K, with

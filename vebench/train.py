@@ -21,7 +21,8 @@ import dataclasses
 import fractions
 import math
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -34,7 +35,7 @@ from vebench.agents.actor_critic import ActorCritic, AgentConfig, AgentState
 from vebench.agents.networks import Normalizer
 from vebench.dynamics import LearnedDynamics, OracleDynamics
 from vebench.ensemble import Ensemble
-from vebench.envs import EnvState, make_env, Transition
+from vebench.envs import EnvState, Transition, make_env
 from vebench.envs.core import step_and_reset
 from vebench.model_schedule import MODEL_SCHEDULES
 from vebench.spec import RunSpec
@@ -49,12 +50,12 @@ class TrainState:
     agent: AgentState
     obs_norm: Normalizer
     replay: rb.Replay
-    env_state: EnvState      # [num_envs]
-    model: Any               # EnsembleState for the learned model, else an empty dict
+    env_state: EnvState  # [num_envs]
+    model: Any  # EnsembleState for the learned model, else an empty dict
     key: jax.Array
-    diverged: jax.Array      # bool []
+    diverged: jax.Array  # bool []
     diverged_step: jax.Array  # int32 [] env_steps at the update that diverged, -1 if none
-    env_steps: jax.Array     # int32 [] real agent steps so far (all envs)
+    env_steps: jax.Array  # int32 [] real agent steps so far (all envs)
     model_minibatches: jax.Array  # int32 [] learned-model minibatches so far (pre-training too)
 
 
@@ -66,7 +67,7 @@ class TrainResult:
     metrics: dict[str, np.ndarray]
     compile_s: float
     phase_s: dict[str, float]
-    final_state: Any = None   # the TrainState after the last interval (leading seed axis)
+    final_state: Any = None  # the TrainState after the last interval (leading seed axis)
 
 
 class Trainer:
@@ -75,32 +76,53 @@ class Trainer:
     def __init__(self, spec: RunSpec):
         spec = spec.resolve()
         self.spec = spec
-        self.env = make_env(spec.env, variant=spec.variant, backend=spec.backend,
-                            action_repeat=spec.action_repeat, episode_length=spec.episode_length)
+        self.env = make_env(
+            spec.env,
+            variant=spec.variant,
+            backend=spec.backend,
+            action_repeat=spec.action_repeat,
+            episode_length=spec.episode_length,
+        )
         env = self.env
         self.schedule = MODEL_SCHEDULES[spec.model_schedule]
         self.ensemble = None
         model = None
         if spec.model == "learned":
-            self.ensemble = Ensemble(env.obs_size, env.action_size, members=spec.ensemble_size,
-                                     hidden=spec.model_hidden,
-                                     learning_rate=self.schedule.learning_rate)
+            self.ensemble = Ensemble(
+                env.obs_size,
+                env.action_size,
+                members=spec.ensemble_size,
+                hidden=spec.model_hidden,
+                learning_rate=self.schedule.learning_rate,
+            )
             model = LearnedDynamics(env, self.ensemble)
         elif spec.model == "oracle":
             model = OracleDynamics(env)
         config = AgentConfig(
-            agent=spec.agent, expansion=spec.expansion, horizon=spec.horizon,
-            particles=spec.particles, discount=spec.discount, tau=spec.tau,
-            actor_lr=spec.actor_lr, critic_lr=spec.critic_lr, alpha_lr=spec.alpha_lr,
+            agent=spec.agent,
+            expansion=spec.expansion,
+            horizon=spec.horizon,
+            particles=spec.particles,
+            discount=spec.discount,
+            tau=spec.tau,
+            actor_lr=spec.actor_lr,
+            critic_lr=spec.critic_lr,
+            alpha_lr=spec.alpha_lr,
             init_alpha=spec.init_alpha,
             target_entropy=spec.target_entropy_scale * env.action_size,
-            ddpg_noise=spec.ddpg_noise, retrace_lambda=spec.retrace_lambda, hidden=spec.hidden)
+            ddpg_noise=spec.ddpg_noise,
+            retrace_lambda=spec.retrace_lambda,
+            hidden=spec.hidden,
+        )
         self.agent = ActorCritic(config, env.obs_size, env.action_size, model)
         self.tv_oracle = OracleDynamics(env) if spec.tv_horizons else None
         E = spec.num_envs
         self.prefill_iters = math.ceil(spec.min_replay / E)
-        train_iters = max(math.ceil((spec.steps - self.prefill_iters * E) / E), 1)
-        self.iters_per_interval = math.ceil(train_iters / spec.evals)
+        # The budget is exact (RunSpec.validate checks that it divides into collection steps):
+        # the training iterations are spread over the intervals, the first ones one longer.
+        train_iters = max((spec.steps - self.prefill_iters * E) // E, 1)
+        q, r = divmod(train_iters, spec.evals)
+        self.interval_iters = [q + 1] * r + [q] * (spec.evals - r)
         self.window = spec.horizon + 1 if spec.expansion == "retrace" else 1
         self.replay_rows = max(min(spec.replay_size, spec.steps) // E, self.prefill_iters + 1)
         self._programs: dict[str, Callable] = {}
@@ -113,14 +135,31 @@ class Trainer:
         env_state = jax.vmap(env.reset)(jax.random.split(env_key, E))
         q, qd = jax.vmap(env.physics)(env_state)
         example = Transition(
-            obs=env_state.obs, action=jnp.zeros((E, env.action_size)), reward=jnp.zeros(E),
-            next_obs=env_state.obs, terminated=jnp.zeros(E, bool), truncated=jnp.zeros(E, bool),
-            q=q, qd=qd, next_q=q, next_qd=qd, behaviour_logp=jnp.zeros(E))
+            obs=env_state.obs,
+            action=jnp.zeros((E, env.action_size)),
+            reward=jnp.zeros(E),
+            next_obs=env_state.obs,
+            terminated=jnp.zeros(E, bool),
+            truncated=jnp.zeros(E, bool),
+            q=q,
+            qd=qd,
+            next_q=q,
+            next_qd=qd,
+            behaviour_logp=jnp.zeros(E),
+        )
         model = self.ensemble.init(model_key) if self.ensemble else {}
-        return TrainState(self.agent.init(agent_key), Normalizer.create(env.obs_size),
-                          rb.create(example, self.replay_rows), env_state, model, key,
-                          jnp.zeros((), bool), jnp.full((), -1, jnp.int32),
-                          jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32))
+        return TrainState(
+            self.agent.init(agent_key),
+            Normalizer.create(env.obs_size),
+            rb.create(example, self.replay_rows),
+            env_state,
+            model,
+            key,
+            jnp.zeros((), bool),
+            jnp.full((), -1, jnp.int32),
+            jnp.zeros((), jnp.int32),
+            jnp.zeros((), jnp.int32),
+        )
 
     def _collect(self, state: TrainState, random_actions: bool) -> TrainState:
         env, E = self.env, self.spec.num_envs
@@ -132,11 +171,16 @@ class Trainer:
         else:
             action, logp = self.agent.explore(state.agent, state.obs_norm, obs, act_key)
         step = lambda s, a, k, lp: step_and_reset(env, s, a, k, lp)  # noqa: E731
-        env_state, transition = jax.vmap(step)(state.env_state, action,
-                                               jax.random.split(reset_key, E), logp)
-        return state.replace(env_state=env_state, replay=rb.add(state.replay, transition),
-                             obs_norm=state.obs_norm.update(transition.obs), key=key,
-                             env_steps=state.env_steps + E)
+        env_state, transition = jax.vmap(step)(
+            state.env_state, action, jax.random.split(reset_key, E), logp
+        )
+        return state.replace(
+            env_state=env_state,
+            replay=rb.add(state.replay, transition),
+            obs_norm=state.obs_norm.update(transition.obs),
+            key=key,
+            env_steps=state.env_steps + E,
+        )
 
     def _step_minibatches(self, state: TrainState) -> jax.Array:
         """The schedule's minibatches after a collection step: floor(N / batch * epochs), N the
@@ -155,13 +199,18 @@ class Trainer:
         key, sub = jax.random.split(state.key)
 
         def one(i, model):
-            b = rb.sample_split(state.replay, jax.random.fold_in(sub, i),
-                                (spec.ensemble_size, spec.model_batch_size), holdout=False)
+            b = rb.sample_split(
+                state.replay,
+                jax.random.fold_in(sub, i),
+                (spec.ensemble_size, spec.model_batch_size),
+                holdout=False,
+            )
             return self.ensemble.update(model, b.obs, b.action, b.next_obs, b.reward)[0]
 
         model = jax.lax.fori_loop(0, minibatches, one, state.model)
-        return state.replace(model=model, key=key,
-                             model_minibatches=state.model_minibatches + minibatches)
+        return state.replace(
+            model=model, key=key, model_minibatches=state.model_minibatches + minibatches
+        )
 
     def _update(self, state: TrainState):
         spec = self.spec
@@ -170,31 +219,52 @@ class Trainer:
             batch = rb.sample_windows(state.replay, sample_key, spec.batch_size, self.window)
         else:
             batch = rb.sample(state.replay, sample_key, spec.batch_size)
-        agent, metrics = self.agent.update(state.agent, state.obs_norm, batch, state.model,
-                                           update_key, frozen=state.diverged)
+        agent, metrics = self.agent.update(
+            state.agent, state.obs_norm, batch, state.model, update_key, frozen=state.diverged
+        )
         applied = metrics.pop("applied")
         newly = ~applied & ~state.diverged
-        return state.replace(agent=agent, key=key, diverged=~applied,
-                             diverged_step=jnp.where(newly, state.env_steps,
-                                                     state.diverged_step)), metrics
+        return state.replace(
+            agent=agent,
+            key=key,
+            diverged=~applied,
+            diverged_step=jnp.where(newly, state.env_steps, state.diverged_step),
+        ), metrics
 
     def _prefill(self, state: TrainState) -> TrainState:
-        state = jax.lax.scan(lambda s, _: (self._collect(s, True), None), state, None,
-                             length=self.prefill_iters)[0]
-        return self._fit_model(state, self.schedule.pretrain_minibatches(
-            self.prefill_iters * self.spec.num_envs, self.spec.model_batch_size))
+        state = jax.lax.scan(
+            lambda s, _: (self._collect(s, True), None), state, None, length=self.prefill_iters
+        )[0]
+        return self._fit_model(
+            state,
+            self.schedule.pretrain_minibatches(
+                self.prefill_iters * self.spec.num_envs, self.spec.model_batch_size
+            ),
+        )
 
-    def _interval(self, state: TrainState):
+    def _interval(self, state: TrainState, iterations):
+        """`iterations` (an int32 [], traced: one program serves intervals of any length)
+        collection iterations, then the interval's diagnostics; metrics are means over the
+        iterations."""
         E = self.spec.num_envs
 
-        def iteration(state, _):
+        def iteration(state):
             state = self._collect(state, False)
             state = self._fit_model(state, self._step_minibatches(state))
             state, metrics = jax.lax.scan(lambda s, _: self._update(s), state, None, length=E)
             return state, jax.tree.map(jnp.mean, metrics)
 
-        state, metrics = jax.lax.scan(iteration, state, None, length=self.iters_per_interval)
-        metrics = {k: v.mean() for k, v in metrics.items()}
+        zeros = jax.tree.map(
+            lambda x: jnp.zeros(x.shape, x.dtype), jax.eval_shape(iteration, state)[1]
+        )
+
+        def body(_, carry):
+            state, sums = carry
+            state, metrics = iteration(state)
+            return state, jax.tree.map(jnp.add, sums, metrics)
+
+        state, sums = jax.lax.fori_loop(0, iterations, body, (state, zeros))
+        metrics = {k: v / iterations for k, v in sums.items()}
         metrics["model_error"] = self._model_error(state)
         metrics["model_error_h"] = self._model_rollout_error(state)
         metrics["diverged"] = state.diverged.astype(jnp.float32)
@@ -252,8 +322,9 @@ class Trainer:
             return (nxt, total + jnp.where(alive, reward, 0.0), alive & ~terminated), None
 
         carry = (env_state, jnp.zeros(n), jnp.ones(n, bool))
-        (_, total, _), _ = jax.lax.scan(step, carry,
-                                        jax.random.split(act_key, env.max_episode_steps))
+        (_, total, _), _ = jax.lax.scan(
+            step, carry, jax.random.split(act_key, env.max_episode_steps)
+        )
         return total.mean()
 
     def _target_variance(self, state: TrainState) -> dict[str, jax.Array]:
@@ -263,28 +334,44 @@ class Trainer:
         sample_key, key = jax.random.split(jax.random.fold_in(state.key, 17))
         batch = rb.sample(state.replay, sample_key, spec.tv_samples)
         out = target_statistics(
-            self.tv_oracle, agent.act_fn(agent.target_policy_params(state.agent), state.obs_norm),
-            agent.q_fn(state.agent.target_critic, state.obs_norm), batch,
-            agent.alpha(state.agent), spec.discount, spec.tv_horizons, spec.tv_particles,
-            spec.tv_mc_steps, key)
+            self.tv_oracle,
+            agent.act_fn(agent.target_policy_params(state.agent), state.obs_norm),
+            agent.q_fn(state.agent.target_critic, state.obs_norm),
+            batch,
+            agent.alpha(state.agent),
+            spec.discount,
+            spec.tv_horizons,
+            spec.tv_particles,
+            spec.tv_mc_steps,
+            key,
+        )
         return {f"tv_{k}": v for k, v in out.items()}
 
     # ----- compiled programs ------------------------------------------------------------------
     def _program(self, name: str) -> Callable:
         if name not in self._programs:
             E = self.spec.num_envs
-            fn = {"init": self._init, "prefill": self._prefill, "interval": self._interval,
-                  "evaluate": self._evaluate, "target_variance": self._target_variance,
-                  # One collection iteration's phases on their own, for the phase split.
-                  "collect": lambda s: self._collect(s, False),
-                  "model_fit": lambda s: self._fit_model(s, self._step_minibatches(s)),
-                  "update": lambda s: jax.lax.scan(lambda s, _: self._update(s), s, None,
-                                                   length=E)[0]}[name]
-            self._programs[name] = jax.jit(jax.vmap(fn))
+            fn = {
+                "init": self._init,
+                "prefill": self._prefill,
+                "interval": self._interval,
+                "evaluate": self._evaluate,
+                "target_variance": self._target_variance,
+                # One collection iteration's phases on their own, for the phase split.
+                "collect": lambda s: self._collect(s, False),
+                "model_fit": lambda s: self._fit_model(s, self._step_minibatches(s)),
+                "update": lambda s: jax.lax.scan(lambda s, _: self._update(s), s, None, length=E)[
+                    0
+                ],
+            }[name]
+            # The interval's iteration count is shared by the seeds (not vmapped).
+            in_axes = (0, None) if name == "interval" else 0
+            self._programs[name] = jax.jit(jax.vmap(fn, in_axes=in_axes))
         return self._programs[name]
 
-    def train(self, seeds: list[int], on_interval: Callable[[int, dict], None] | None = None
-              ) -> TrainResult:
+    def train(
+        self, seeds: list[int], on_interval: Callable[[int, dict], None] | None = None
+    ) -> TrainResult:
         """Run every seed of `seeds` as one vmapped program; returns per-interval metrics.
 
         Compile time is measured apart (ahead-of-time lowering and compiling of each program);
@@ -314,7 +401,7 @@ class Trainer:
         t0 = time.perf_counter()
         state = jax.block_until_ready(prefill(state))
         phase_s["prefill"] += time.perf_counter() - t0
-        interval = compiled("interval", state)
+        interval = compiled("interval", state, jnp.int32(self.interval_iters[0]))
         evaluate = compiled("evaluate", state)
         analyse = compiled("target_variance", state) if self.tv_oracle is not None else None
         shares = None
@@ -330,7 +417,9 @@ class Trainer:
         rows: list[dict[str, np.ndarray]] = []
         for i in range(self.spec.evals):
             t0 = time.perf_counter()
-            state, metrics = jax.block_until_ready(interval(state))
+            state, metrics = jax.block_until_ready(
+                interval(state, jnp.int32(self.interval_iters[i]))
+            )
             t1 = time.perf_counter()
             eval_return = jax.block_until_ready(evaluate(state))
             t2 = time.perf_counter()
@@ -344,8 +433,9 @@ class Trainer:
                 tv = jax.block_until_ready(analyse(state))
                 row.update({k: np.asarray(v) for k, v in tv.items()})
                 row["time_tv_s"] = np.full(len(seeds), time.perf_counter() - t2)
-                phase_s["target_variance"] = phase_s.get("target_variance", 0.0) + \
-                    float(row["time_tv_s"][0])
+                phase_s["target_variance"] = phase_s.get("target_variance", 0.0) + float(
+                    row["time_tv_s"][0]
+                )
             for phase, share in (shares or {}).items():
                 row[f"time_{PHASE_METRIC[phase]}_s"] = np.full(len(seeds), share * (t1 - t0))
                 phase_s[phase] = phase_s.get(phase, 0.0) + share * (t1 - t0)

@@ -18,14 +18,13 @@ from flax import struct
 from vebench import expansion as ve
 from vebench.agents import policies
 from vebench.agents.networks import DoubleQ, Normalizer, PolicyNet
-from vebench.targets import off_policy_returns, retrace_traces
 
 
 @struct.dataclass
 class AgentState:
     policy: dict
     critic: dict
-    target_policy: dict   # DDPG's Polyak-averaged target actor; SAC keeps its initial copy unused
+    target_policy: dict  # DDPG's Polyak-averaged target actor; SAC keeps its initial copy unused
     target_critic: dict
     policy_opt: optax.OptState
     critic_opt: optax.OptState
@@ -35,8 +34,8 @@ class AgentState:
 
 @dataclasses.dataclass(frozen=True)
 class AgentConfig:
-    agent: str            # 'sac' | 'ddpg'
-    expansion: str        # 'none' | 'critic' | 'actor' | 'retrace'
+    agent: str  # 'sac' | 'ddpg'
+    expansion: str  # 'none' | 'critic' | 'actor' | 'retrace'
     horizon: int
     particles: int
     discount: float
@@ -94,9 +93,16 @@ class ActorCritic:
         policy = self.policy_net.init(pk, obs)["params"]
         critic = self.critic_net.init(ck, obs, act)["params"]
         log_alpha = jnp.log(jnp.asarray(self.cfg.init_alpha if self.is_sac else 1.0))
-        return AgentState(policy, critic, policy, critic, self.policy_optim.init(policy),
-                          self.critic_optim.init(critic), log_alpha,
-                          self.alpha_optim.init(log_alpha))
+        return AgentState(
+            policy,
+            critic,
+            policy,
+            critic,
+            self.policy_optim.init(policy),
+            self.critic_optim.init(critic),
+            log_alpha,
+            self.alpha_optim.init(log_alpha),
+        )
 
     # ----- policies -------------------------------------------------------------------------
     def _head(self, params, norm: Normalizer, obs):
@@ -104,11 +110,13 @@ class ActorCritic:
 
     def act_fn(self, params, norm: Normalizer):
         """The target/expansion policy as act(obs, key) -> (action, log pi); DDPG: logp = 0."""
+
         def act(obs, key):
             mean, log_std = self._head(params, norm, obs)
             if self.is_sac:
                 return policies.tanh_gaussian_sample(mean, log_std, key)
             return policies.deterministic_action(mean), jnp.zeros(obs.shape[:-1])
+
         return act
 
     def explore(self, state: AgentState, norm: Normalizer, obs, key):
@@ -134,7 +142,8 @@ class ActorCritic:
 
     def q_fn(self, critic_params, norm: Normalizer):
         return lambda obs, action: self.critic_net.apply(
-            {"params": critic_params}, norm(obs), action).min(0)
+            {"params": critic_params}, norm(obs), action
+        ).min(0)
 
     # ----- targets --------------------------------------------------------------------------
     def alpha(self, state: AgentState) -> jax.Array:
@@ -153,12 +162,24 @@ class ActorCritic:
         q_target = self.q_fn(state.target_critic, norm)
         if cfg.expansion == "retrace" and cfg.horizon > 0:
             log_pi = lambda obs, action: self._log_pi(target_policy, norm, obs, action)  # noqa
-            return jax.vmap(lambda k: ve.retrace_target(
-                batch, act, q_target, log_pi, alpha, cfg.discount, cfg.retrace_lambda, k))(
-                jax.random.split(key, cfg.particles)).mean(0)
+            return jax.vmap(
+                lambda k: ve.retrace_target(
+                    batch, act, q_target, log_pi, alpha, cfg.discount, cfg.retrace_lambda, k
+                )
+            )(jax.random.split(key, cfg.particles)).mean(0)
         if cfg.expansion == "critic" and cfg.horizon > 0:
-            return ve.critic_expansion_target(self.model, model_params, act, q_target, batch,
-                                              alpha, cfg.discount, cfg.horizon, cfg.particles, key)
+            return ve.critic_expansion_target(
+                self.model,
+                model_params,
+                act,
+                q_target,
+                batch,
+                alpha,
+                cfg.discount,
+                cfg.horizon,
+                cfg.particles,
+                key,
+            )
 
         def one(key):
             next_action, next_logp = act(batch.next_obs, key)
@@ -168,8 +189,7 @@ class ActorCritic:
         return jax.vmap(one)(jax.random.split(key, cfg.particles)).mean(0)
 
     # ----- update ---------------------------------------------------------------------------
-    def update(self, state: AgentState, norm: Normalizer, batch, model_params, key,
-               frozen=False):
+    def update(self, state: AgentState, norm: Normalizer, batch, model_params, key, frozen=False):
         """One gradient step on a minibatch. Returns (new state, metrics dict of scalars).
 
         The step is applied only if every loss and gradient statistic is finite and `frozen`
@@ -183,7 +203,8 @@ class ActorCritic:
         first = batch if cfg.expansion != "retrace" else jax.tree.map(lambda x: x[:, 0], batch)
 
         target = jax.lax.stop_gradient(
-            self.critic_target(state, norm, batch, model_params, alpha, target_key))
+            self.critic_target(state, norm, batch, model_params, alpha, target_key)
+        )
 
         def critic_loss(params):
             q = self.critic_net.apply({"params": params}, norm(first.obs), first.action)
@@ -194,8 +215,17 @@ class ActorCritic:
             q_fn = self.q_fn(jax.lax.stop_gradient(state.critic), norm)
             if cfg.expansion == "actor":
                 loss, logp = ve.actor_expansion_objective(
-                    self.model, model_params, act, q_fn, first, alpha, cfg.discount,
-                    cfg.horizon, cfg.particles, actor_key)
+                    self.model,
+                    model_params,
+                    act,
+                    q_fn,
+                    first,
+                    alpha,
+                    cfg.discount,
+                    cfg.horizon,
+                    cfg.particles,
+                    actor_key,
+                )
             else:
                 action, logp = act(first.obs, actor_key)
                 loss = (alpha * logp - q_fn(first.obs, action)).mean()
@@ -214,20 +244,43 @@ class ActorCritic:
         policy = optax.apply_updates(state.policy, a_updates)
         polyak = lambda t, o: (1.0 - cfg.tau) * t + cfg.tau * o  # noqa: E731
         target_critic = jax.tree.map(polyak, state.target_critic, critic)
-        target_policy = jax.tree.map(polyak, state.target_policy, policy) if not self.is_sac \
+        target_policy = (
+            jax.tree.map(polyak, state.target_policy, policy)
+            if not self.is_sac
             else state.target_policy
+        )
         log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
         if self.is_sac:
             # The authors' temperature loss, alpha * (entropy - target) with alpha = exp(log
             # alpha): its gradient in log alpha carries the factor alpha.
-            alpha_grad = jax.grad(
-                lambda la: jnp.exp(la) * (entropy - cfg.target_entropy))(state.log_alpha)
+            alpha_grad = jax.grad(lambda la: jnp.exp(la) * (entropy - cfg.target_entropy))(
+                state.log_alpha
+            )
             alpha_update, alpha_opt = self.alpha_optim.update(alpha_grad, state.alpha_opt)
             log_alpha = optax.apply_updates(state.log_alpha, alpha_update)
-        new = _gate(ok, AgentState(policy, critic, target_policy, target_critic, policy_opt,
-                                   critic_opt, log_alpha, alpha_opt), state)
-        metrics = {"applied": ok, "critic_loss": c_loss, "actor_loss": a_loss, "alpha": alpha,
-                   "entropy": entropy if self.is_sac else jnp.zeros(()),
-                   "critic_grad_mean": c_mean, "critic_grad_std": c_std,
-                   "actor_grad_mean": a_mean, "actor_grad_std": a_std}
+        new = _gate(
+            ok,
+            AgentState(
+                policy,
+                critic,
+                target_policy,
+                target_critic,
+                policy_opt,
+                critic_opt,
+                log_alpha,
+                alpha_opt,
+            ),
+            state,
+        )
+        metrics = {
+            "applied": ok,
+            "critic_loss": c_loss,
+            "actor_loss": a_loss,
+            "alpha": alpha,
+            "entropy": entropy if self.is_sac else jnp.zeros(()),
+            "critic_grad_mean": c_mean,
+            "critic_grad_std": c_std,
+            "actor_grad_mean": a_mean,
+            "actor_grad_std": a_std,
+        }
         return new, metrics

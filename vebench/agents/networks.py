@@ -6,7 +6,7 @@ over a leading member axis, so both heads run as one batched matrix product.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import flax.linen as nn
 import jax
@@ -32,7 +32,7 @@ class MLP(nn.Module):
         return nn.Dense(self.out, bias_init=init)(x)
 
 
-AGENT_BIAS_INIT = 0.1   # actor and critic biases at initialisation (the authors' value)
+AGENT_BIAS_INIT = 0.1  # actor and critic biases at initialisation (the authors' value)
 
 
 # Bounds of the pre-tanh log standard deviation. The lower bound also bounds log pi of saturated
@@ -60,10 +60,17 @@ class DoubleQ(nn.Module):
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
-        heads = nn.vmap(MLP, variable_axes={"params": 0}, split_rngs={"params": True},
-                        in_axes=None, out_axes=0, axis_size=2)
-        return heads(self.hidden, 1, AGENT_BIAS_INIT)(
-            jnp.concatenate([obs, action], axis=-1))[..., 0]
+        heads = nn.vmap(
+            MLP,
+            variable_axes={"params": 0},
+            split_rngs={"params": True},
+            in_axes=None,
+            out_axes=0,
+            axis_size=2,
+        )
+        return heads(self.hidden, 1, AGENT_BIAS_INIT)(jnp.concatenate([obs, action], axis=-1))[
+            ..., 0
+        ]
 
 
 @struct.dataclass
@@ -78,10 +85,10 @@ class Normalizer:
     m2: jax.Array
 
     @classmethod
-    def create(cls, size: int) -> "Normalizer":
+    def create(cls, size: int) -> Normalizer:
         return cls(jnp.zeros(()), jnp.zeros((size,)), jnp.zeros((size,)))
 
-    def update(self, batch: jax.Array) -> "Normalizer":
+    def update(self, batch: jax.Array) -> Normalizer:
         """Fold in a batch [N, O]."""
         n = batch.shape[0]
         b_mean = batch.mean(0)
@@ -89,7 +96,7 @@ class Normalizer:
         total = self.count + n
         delta = b_mean - self.mean
         mean = self.mean + delta * n / total
-        m2 = self.m2 + b_m2 + delta ** 2 * self.count * n / total
+        m2 = self.m2 + b_m2 + delta**2 * self.count * n / total
         return Normalizer(total, mean, m2)
 
     @property

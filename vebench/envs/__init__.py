@@ -28,7 +28,9 @@ choose them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import math
 
 from vebench.envs.core import Env, EnvState, Transition
@@ -51,9 +53,10 @@ class EnvDefaults:
 ENV_DEFAULTS: dict[str, EnvDefaults] = {
     "inverted_pendulum": EnvDefaults(10_000, 1, 512, 256, 0.95, 4, 1000, 9),
     "cartpole_swingup": EnvDefaults(100_000, 1, 512, 256, 0.99, 2, 1000, 9),
-    "hopper": EnvDefaults(1_000_000, 128, 65_536, 256, 0.99, 2, 1000, 9),
-    "walker2d": EnvDefaults(1_000_000, 128, 65_536, 256, 0.99, 2, 1000, 9),
-    "halfcheetah": EnvDefaults(1_000_000, 128, 65_536, 512, 0.95, 1, 1000, 9),
+    # The paper's 10^6 steps, rounded down to whole collection steps of 128 environments.
+    "hopper": EnvDefaults(999_936, 128, 65_536, 256, 0.99, 2, 1000, 9),
+    "walker2d": EnvDefaults(999_936, 128, 65_536, 256, 0.99, 2, 1000, 9),
+    "halfcheetah": EnvDefaults(999_936, 128, 65_536, 512, 0.95, 1, 1000, 9),
     # A cheap 1-D system for unit tests; not part of the study.
     "point_mass": EnvDefaults(2_000, 1, 256, 64, 0.9, 1, 100, 1),
 }
@@ -65,8 +68,13 @@ CARTPOLE_ENVS = ("inverted_pendulum", "cartpole_swingup")
 
 # The authors' simulator step per control step (before the action repeat), seconds: their
 # `_SYSTEM_CONFIG` dt of each environment. One agent step lasts this times `action_repeat`.
-PAPER_CONTROL_DT = {"inverted_pendulum": 0.04, "cartpole_swingup": 0.04, "hopper": 0.02,
-                    "walker2d": 0.02, "halfcheetah": 0.05}
+PAPER_CONTROL_DT = {
+    "inverted_pendulum": 0.04,
+    "cartpole_swingup": 0.04,
+    "hopper": 0.02,
+    "walker2d": 0.02,
+    "halfcheetah": 0.05,
+}
 
 # Brax 0.14 constructor arguments that give the authors' termination rules: Hopper ends only
 # when the torso is below 0.7 (their TODO for an angle range was never done), Walker2d when the
@@ -74,8 +82,9 @@ PAPER_CONTROL_DT = {"inverted_pendulum": 0.04, "cartpole_swingup": 0.04, "hopper
 # HalfCheetah forward velocity - 0.1 |a|^2) are Brax's defaults and the authors' alike.
 INF = float("inf")
 PAPER_BRAX_KWARGS = {
-    "hopper": dict(healthy_z_range=(0.7, INF), healthy_angle_range=(-INF, INF),
-                   healthy_state_range=(-INF, INF)),
+    "hopper": dict(
+        healthy_z_range=(0.7, INF), healthy_angle_range=(-INF, INF), healthy_state_range=(-INF, INF)
+    ),
     "walker2d": dict(healthy_z_range=(0.7, 2.0), healthy_angle_range=(-INF, INF)),
     "halfcheetah": {},
 }
@@ -97,6 +106,13 @@ def oracle_capable(backend: str) -> bool:
     return backend in ("generalized", "analytic")
 
 
+def _import_brax_quietly() -> None:
+    """Import brax; MuJoCo's MJX prints 'Failed to import warp' to stdout on import when the
+    optional GPU backend is absent, which is not news to a user: silenced here, once."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        import brax.envs  # noqa: F401
+
+
 def _brax_env(name: str, backend: str, variant: str, action_repeat: int):
     """The underlying Brax PipelineEnv of `name`.
 
@@ -109,6 +125,7 @@ def _brax_env(name: str, backend: str, variant: str, action_repeat: int):
     Variant 'paper': the environment's `n_frames` makes one env step last the authors' control
     dt times `action_repeat` (Hopper: 20 x 0.002 s = 0.04 s).
     """
+    _import_brax_quietly()
     if name == "cartpole_swingup":
         from vebench.envs.cartpole_swingup import CartpoleSwingup
 
@@ -126,8 +143,14 @@ def _brax_env(name: str, backend: str, variant: str, action_repeat: int):
     return env
 
 
-def make_env(name: str, *, variant: str = "paper", backend: str | None = None,
-             action_repeat: int | None = None, episode_length: int | None = None) -> Env:
+def make_env(
+    name: str,
+    *,
+    variant: str = "paper",
+    backend: str | None = None,
+    action_repeat: int | None = None,
+    episode_length: int | None = None,
+) -> Env:
     """The environment `name` in `variant`, wrapped for vebench (action repeat, episode limit,
     oracle access)."""
     if name not in ENV_DEFAULTS:
@@ -137,8 +160,10 @@ def make_env(name: str, *, variant: str = "paper", backend: str | None = None,
     defaults = ENV_DEFAULTS[name]
     backend = backend or default_backend(name, variant)
     if backend not in allowed_backends(name, variant):
-        raise ValueError(f"backend {backend!r} is not available for {name} ({variant}); "
-                         f"allowed: {', '.join(allowed_backends(name, variant))}")
+        raise ValueError(
+            f"backend {backend!r} is not available for {name} ({variant}); "
+            f"allowed: {', '.join(allowed_backends(name, variant))}"
+        )
     action_repeat = action_repeat or defaults.action_repeat
     episode_length = episode_length or defaults.episode_length
     if name == "point_mass":
@@ -151,8 +176,14 @@ def make_env(name: str, *, variant: str = "paper", backend: str | None = None,
         return CartPole(name, action_repeat=action_repeat, episode_length=episode_length)
     from vebench.envs.brax_env import BraxEnv
 
-    return BraxEnv(name, _brax_env(name, backend, variant, action_repeat), backend=backend,
-                   variant=variant, action_repeat=action_repeat, episode_length=episode_length)
+    return BraxEnv(
+        name,
+        _brax_env(name, backend, variant, action_repeat),
+        backend=backend,
+        variant=variant,
+        action_repeat=action_repeat,
+        episode_length=episode_length,
+    )
 
 
 def agent_step_seconds(env: Env) -> float:
@@ -160,6 +191,18 @@ def agent_step_seconds(env: Env) -> float:
     return float(getattr(env, "dt", math.nan))
 
 
-__all__ = ["ENV_DEFAULTS", "ENV_NAMES", "VARIANTS", "BRAX_BACKENDS", "EnvDefaults", "Env",
-           "EnvState", "Transition", "make_env", "allowed_backends", "default_backend",
-           "oracle_capable", "agent_step_seconds"]
+__all__ = [
+    "ENV_DEFAULTS",
+    "ENV_NAMES",
+    "VARIANTS",
+    "BRAX_BACKENDS",
+    "EnvDefaults",
+    "Env",
+    "EnvState",
+    "Transition",
+    "make_env",
+    "allowed_backends",
+    "default_backend",
+    "oracle_capable",
+    "agent_step_seconds",
+]

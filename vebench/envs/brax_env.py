@@ -17,7 +17,9 @@ def _terminated_hopper(obs: jax.Array) -> jax.Array:
     # |q[2:]| or |qd| exceeds 100; the clipped velocities cannot show |qd| > 100, so that rare
     # case is the one the observation cannot reproduce.
     z, angle = obs[..., 0], obs[..., 1]
-    healthy = (z > 0.7) & (angle > -0.2) & (angle < 0.2) & jnp.all(jnp.abs(obs[..., 1:]) < 100.0, -1)
+    healthy = (
+        (z > 0.7) & (angle > -0.2) & (angle < 0.2) & jnp.all(jnp.abs(obs[..., 1:]) < 100.0, -1)
+    )
     return ~healthy
 
 
@@ -70,8 +72,16 @@ class BraxEnv(Env):
     agent step is one Brax step with one reward, as in the authors' code.
     """
 
-    def __init__(self, name: str, brax_env, *, backend: str, variant: str, action_repeat: int,
-                 episode_length: int):
+    def __init__(
+        self,
+        name: str,
+        brax_env,
+        *,
+        backend: str,
+        variant: str,
+        action_repeat: int,
+        episode_length: int,
+    ):
         self.name = name
         self.backend = backend
         self.variant = variant
@@ -114,10 +124,14 @@ class BraxEnv(Env):
             nxt = jax.tree.map(lambda old, new: jnp.where(done, old, new), sim, nxt)
             return (nxt, total, done | (nxt.done > 0)), None
 
-        start = (state.sim.replace(done=jnp.zeros_like(state.sim.done)),
-                 jnp.zeros(()), jnp.zeros((), bool))
-        (sim, reward, terminated), _ = jax.lax.scan(control_step, start, None,
-                                                    length=self._control_steps)
+        start = (
+            state.sim.replace(done=jnp.zeros_like(state.sim.done)),
+            jnp.zeros(()),
+            jnp.zeros((), bool),
+        )
+        (sim, reward, terminated), _ = jax.lax.scan(
+            control_step, start, None, length=self._control_steps
+        )
         return EnvState(sim=sim, obs=sim.obs, t=state.t), reward, terminated
 
     def physics(self, state: EnvState):
@@ -130,10 +144,13 @@ class BraxEnv(Env):
         pipeline_state = self._env.pipeline_init(q, qd)
         obs = self._env._get_obs(pipeline_state)
         sim = template.replace(
-            pipeline_state=pipeline_state, obs=obs,
-            reward=jnp.zeros_like(template.reward), done=jnp.zeros_like(template.done),
+            pipeline_state=pipeline_state,
+            obs=obs,
+            reward=jnp.zeros_like(template.reward),
+            done=jnp.zeros_like(template.done),
             metrics=jax.tree.map(jnp.zeros_like, template.metrics),
-            info=jax.tree.map(jnp.zeros_like, template.info))
+            info=jax.tree.map(jnp.zeros_like, template.info),
+        )
         return EnvState(sim=sim, obs=obs, t=jnp.zeros((), jnp.int32))
 
     def terminated(self, obs: jax.Array) -> jax.Array:

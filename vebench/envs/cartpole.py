@@ -21,9 +21,9 @@ Coordinates: q = [x, theta], qd = [x_dot, theta_dot]; theta = 0 is upright, pi h
 Observation (5,): [x, cos(theta), sin(theta), x_dot, theta_dot], as the authors' feature
 transform. Action (1,) in [-1, 1].
 
-Equations (M cart, m pole, l hinge-to-centre, I pole inertia about its centre, F = 100 u):
-    (M + m) x'' + m l cos(theta) theta'' - m l sin(theta) theta'^2 = F
-    m l cos(theta) x'' + (I + m l^2) theta'' - m g l sin(theta) = 0
+Equations (M cart, m pole, r hinge-to-centre, I pole inertia about its centre, F = 100 u):
+    (M + m) x'' + m r cos(theta) theta'' - m r sin(theta) theta'^2 = F
+    m r cos(theta) x'' + (I + m r^2) theta'' - m g r sin(theta) = 0
 """
 
 from __future__ import annotations
@@ -37,25 +37,25 @@ from vebench.envs.core import Env, EnvState
 
 CART_MASS = 10.471975
 POLE_MASS = 5.0185914
-POLE_COM = 0.3          # hinge to the pole's centre of mass (their joint child_offset)
-POLE_INERTIA = 1.0      # about the centre of mass: legacy Brax's default (1, 1, 1)
-THRUSTER = 100.0        # N per unit action
+POLE_COM = 0.3  # hinge to the pole's centre of mass (their joint child_offset)
+POLE_INERTIA = 1.0  # about the centre of mass: legacy Brax's default (1, 1, 1)
+THRUSTER = 100.0  # N per unit action
 GRAVITY = 9.81
-SUBSTEP_S = 0.005       # their dt 0.04 s / 8 substeps
-CART_HEIGHT = 0.1       # their termination uses the pole height cos(theta) * 0.3 + 0.1
-X_LIMIT = 1.0           # Cartpole: done when |x| > 1
+SUBSTEP_S = 0.005  # their dt 0.04 s / 8 substeps
+CART_HEIGHT = 0.1  # their termination uses the pole height cos(theta) * 0.3 + 0.1
+X_LIMIT = 1.0  # Cartpole: done when |x| > 1
 
 
 def accelerations(q: jax.Array, qd: jax.Array, force: jax.Array) -> jax.Array:
     """(x'', theta'') of the cart-pole at q [2], qd [2] under a cart force [] (newtons)."""
-    M, m, l, g = CART_MASS, POLE_MASS, POLE_COM, GRAVITY
-    inertia = POLE_INERTIA + m * l ** 2
+    M, m, r, g = CART_MASS, POLE_MASS, POLE_COM, GRAVITY
+    inertia = POLE_INERTIA + m * r**2
     s, c = jnp.sin(q[1]), jnp.cos(q[1])
-    b_x = force + m * l * s * qd[1] ** 2
-    b_theta = m * g * l * s
-    det = (M + m) * inertia - (m * l * c) ** 2
-    x_acc = (inertia * b_x - m * l * c * b_theta) / det
-    theta_acc = ((M + m) * b_theta - m * l * c * b_x) / det
+    b_x = force + m * r * s * qd[1] ** 2
+    b_theta = m * g * r * s
+    det = (M + m) * inertia - (m * r * c) ** 2
+    x_acc = (inertia * b_x - m * r * c * b_theta) / det
+    theta_acc = ((M + m) * b_theta - m * r * c * b_x) / det
     return jnp.stack([x_acc, theta_acc])
 
 
@@ -93,7 +93,7 @@ def tolerance(x, margin, value_at_margin=0.1, sigmoid="gaussian"):
         return jnp.exp(-0.5 * (d * jnp.sqrt(-2.0 * jnp.log(value_at_margin))) ** 2)
     if sigmoid == "quadratic":
         scaled = d * jnp.sqrt(1.0 - value_at_margin)
-        return jnp.where(jnp.abs(scaled) < 1.0, 1.0 - scaled ** 2, 0.0)
+        return jnp.where(jnp.abs(scaled) < 1.0, 1.0 - scaled**2, 0.0)
     raise ValueError(f"unknown sigmoid {sigmoid!r}; allowed: gaussian, quadratic")
 
 
@@ -104,8 +104,9 @@ def swingup_reward(obs: jax.Array, action: jax.Array) -> jax.Array:
     action [..., 1] -> [...]."""
     upright = (obs[..., 1] + 1.0) / 2.0
     centered = (1.0 + tolerance(obs[..., 0], margin=2.0)) / 2.0
-    small_control = (4.0 + tolerance(action[..., 0], margin=1.0, value_at_margin=0.0,
-                                     sigmoid="quadratic")) / 5.0
+    small_control = (
+        4.0 + tolerance(action[..., 0], margin=1.0, value_at_margin=0.0, sigmoid="quadratic")
+    ) / 5.0
     small_velocity = (1.0 + tolerance(obs[..., 4], margin=5.0)) / 2.0
     return upright * small_control * small_velocity * centered
 
@@ -115,14 +116,15 @@ class Task:
     """What makes InvertedPendulum and Cartpole different on the same system."""
 
     name: str
-    start_angle: float        # theta at reset, before the uniform(-0.01, 0.01) noise
-    terminated: object        # obs [..., 5] -> bool [...]
-    reward: object            # (obs [..., 5], action [..., 1]) -> [...]
+    start_angle: float  # theta at reset, before the uniform(-0.01, 0.01) noise
+    terminated: object  # obs [..., 5] -> bool [...]
+    reward: object  # (obs [..., 5], action [..., 1]) -> [...]
 
 
 TASKS = {
-    "inverted_pendulum": Task("inverted_pendulum", 0.0, pendulum_down,
-                              lambda obs, action: jnp.ones(obs.shape[:-1])),
+    "inverted_pendulum": Task(
+        "inverted_pendulum", 0.0, pendulum_down, lambda obs, action: jnp.ones(obs.shape[:-1])
+    ),
     "cartpole_swingup": Task("cartpole_swingup", float(jnp.pi), cart_off_track, swingup_reward),
 }
 
@@ -162,8 +164,7 @@ class CartPole(Env):
 
     def reset(self, key: jax.Array) -> EnvState:
         angle_key, velocity_key = jax.random.split(key)
-        theta = self.task.start_angle + jax.random.uniform(angle_key, (), minval=-0.01,
-                                                           maxval=0.01)
+        theta = self.task.start_angle + jax.random.uniform(angle_key, (), minval=-0.01, maxval=0.01)
         theta_dot = jax.random.uniform(velocity_key, (), minval=-0.01, maxval=0.01)
         return self.restore(jnp.stack([0.0, theta]), jnp.stack([0.0, theta_dot]))
 

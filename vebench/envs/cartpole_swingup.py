@@ -13,10 +13,10 @@ Conventions
 * ``done = 1.0`` iff ``|x| > 1`` (see :func:`terminated`).
 """
 
+import jax
 from brax import base
 from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
-import jax
 from jax import numpy as jnp
 
 # The project's own cartpole model.  Geoms never collide (contype/conaffinity
@@ -41,7 +41,8 @@ _CARTPOLE_XML = """
       <body name="pole" pos="0 0 0">
         <joint name="hinge" type="hinge" axis="0 1 0" damping="2e-6"/>
         <inertial pos="0 0 0.5" mass="0.1" diaginertia="0.0094 0.0094 0.0094"/>
-        <geom name="pole_rod" type="capsule" fromto="0 0 0 0 0 1" size="0.045" rgba="0.3 0.5 0.7 1"/>
+        <geom name="pole_rod" type="capsule" fromto="0 0 0 0 0 1" size="0.045"
+              rgba="0.3 0.5 0.7 1"/>
       </body>
     </body>
   </worldbody>
@@ -55,116 +56,111 @@ _X_LIMIT = 1.0
 
 
 def terminated(obs: jax.Array) -> jax.Array:
-  """Termination test from observations alone.
+    """Termination test from observations alone.
 
-  Args:
-    obs: array of shape ``(..., 5)`` with ``obs[..., 0] = x`` (cart position).
+    Args:
+      obs: array of shape ``(..., 5)`` with ``obs[..., 0] = x`` (cart position).
 
-  Returns:
-    bool array of shape ``obs.shape[:-1]``, True where ``|x| > 1``.
-  """
-  return jnp.abs(obs[..., 0]) > _X_LIMIT
+    Returns:
+      bool array of shape ``obs.shape[:-1]``, True where ``|x| > 1``.
+    """
+    return jnp.abs(obs[..., 0]) > _X_LIMIT
 
 
-def _tolerance(x, margin, value_at_margin=0.1, sigmoid='gaussian'):
-  """dm_control-style tolerance with bounds (0, 0), in ``[0, 1]``.
+def _tolerance(x, margin, value_at_margin=0.1, sigmoid="gaussian"):
+    """dm_control-style tolerance with bounds (0, 0), in ``[0, 1]``.
 
-  Equals 1 at ``x = 0`` and ``value_at_margin`` at ``|x| = margin``.
-  ``sigmoid='gaussian'``: ``exp(-0.5 * (d * s)**2)``, ``s = sqrt(-2 ln v)``;
-  ``sigmoid='quadratic'``: ``max(1 - (d * s)**2, 0)``, ``s = sqrt(1 - v)``;
-  with ``d = x / margin`` and ``v = value_at_margin``.
-  """
-  d = x / margin
-  if sigmoid == 'gaussian':
-    scale = jnp.sqrt(-2.0 * jnp.log(value_at_margin))
-    return jnp.exp(-0.5 * (d * scale) ** 2)
-  if sigmoid == 'quadratic':
-    scaled = d * jnp.sqrt(1.0 - value_at_margin)
-    return jnp.where(jnp.abs(scaled) < 1.0, 1.0 - scaled**2, 0.0)
-  raise ValueError(f'unknown sigmoid {sigmoid!r}')
+    Equals 1 at ``x = 0`` and ``value_at_margin`` at ``|x| = margin``.
+    ``sigmoid='gaussian'``: ``exp(-0.5 * (d * s)**2)``, ``s = sqrt(-2 ln v)``;
+    ``sigmoid='quadratic'``: ``max(1 - (d * s)**2, 0)``, ``s = sqrt(1 - v)``;
+    with ``d = x / margin`` and ``v = value_at_margin``.
+    """
+    d = x / margin
+    if sigmoid == "gaussian":
+        scale = jnp.sqrt(-2.0 * jnp.log(value_at_margin))
+        return jnp.exp(-0.5 * (d * scale) ** 2)
+    if sigmoid == "quadratic":
+        scaled = d * jnp.sqrt(1.0 - value_at_margin)
+        return jnp.where(jnp.abs(scaled) < 1.0, 1.0 - scaled**2, 0.0)
+    raise ValueError(f"unknown sigmoid {sigmoid!r}")
 
 
 def reward_fn(obs: jax.Array, ctrl: jax.Array) -> jax.Array:
-  """Smooth dm_control swing-up reward in ``[0, 1]``.
+    """Smooth dm_control swing-up reward in ``[0, 1]``.
 
-  ``reward = upright * centered * small_control * small_velocity`` with
+    ``reward = upright * centered * small_control * small_velocity`` with
 
-  * ``upright = (cos(theta) + 1) / 2``
-  * ``centered = (1 + tol(x, margin=2)) / 2``
-  * ``small_control = (4 + tol_quadratic(u, margin=1, value_at_margin=0)) / 5``
-  * ``small_velocity = (1 + tol(theta_dot, margin=5)) / 2``
+    * ``upright = (cos(theta) + 1) / 2``
+    * ``centered = (1 + tol(x, margin=2)) / 2``
+    * ``small_control = (4 + tol_quadratic(u, margin=1, value_at_margin=0)) / 5``
+    * ``small_velocity = (1 + tol(theta_dot, margin=5)) / 2``
 
-  where ``tol`` is the gaussian tolerance (1 at 0, 0.1 at the margin) and
-  ``tol_quadratic(u) = max(1 - u**2, 0)``.
+    where ``tol`` is the gaussian tolerance (1 at 0, 0.1 at the margin) and
+    ``tol_quadratic(u) = max(1 - u**2, 0)``.
 
-  Args:
-    obs: ``(..., 5)`` observation ``[x, cos, sin, x_dot, theta_dot]``.
-    ctrl: ``(..., 1)`` control in ``[-1, 1]``.
+    Args:
+      obs: ``(..., 5)`` observation ``[x, cos, sin, x_dot, theta_dot]``.
+      ctrl: ``(..., 1)`` control in ``[-1, 1]``.
 
-  Returns:
-    reward of shape ``obs.shape[:-1]``.
-  """
-  upright = (obs[..., 1] + 1.0) / 2.0
-  centered = (1.0 + _tolerance(obs[..., 0], margin=2.0)) / 2.0
-  small_control = (
-      4.0
-      + _tolerance(ctrl, margin=1.0, value_at_margin=0.0, sigmoid='quadratic')
-  ) / 5.0
-  small_velocity = (1.0 + _tolerance(obs[..., 4], margin=5.0)) / 2.0
-  return upright * centered * small_control.mean(-1) * small_velocity
+    Returns:
+      reward of shape ``obs.shape[:-1]``.
+    """
+    upright = (obs[..., 1] + 1.0) / 2.0
+    centered = (1.0 + _tolerance(obs[..., 0], margin=2.0)) / 2.0
+    small_control = (
+        4.0 + _tolerance(ctrl, margin=1.0, value_at_margin=0.0, sigmoid="quadratic")
+    ) / 5.0
+    small_velocity = (1.0 + _tolerance(obs[..., 4], margin=5.0)) / 2.0
+    return upright * centered * small_control.mean(-1) * small_velocity
 
 
 class CartpoleSwingup(PipelineEnv):
-  """Cartpole swing-up: swing the pole up from hanging down and balance it.
+    """Cartpole swing-up: swing the pole up from hanging down and balance it.
 
-  Cart mass 1 kg (box), pole mass 0.1 kg (capsule of length 1 m), slide motor
-  gear 10 with ctrl range ``[-1, 1]``, unlimited slide and hinge joints.
-  Physics timestep 0.01 s with ``n_frames=1`` (``dt = 0.01``) for
-  'generalized'; 0.0025 s x 4 frames (``dt = 0.01``) for 'positional' and
-  'spring'.  See the module docstring for the observation/action conventions
-  and :func:`reward_fn` for the reward.
-  """
+    Cart mass 1 kg (box), pole mass 0.1 kg (capsule of length 1 m), slide motor
+    gear 10 with ctrl range ``[-1, 1]``, unlimited slide and hinge joints.
+    Physics timestep 0.01 s with ``n_frames=1`` (``dt = 0.01``) for
+    'generalized'; 0.0025 s x 4 frames (``dt = 0.01``) for 'positional' and
+    'spring'.  See the module docstring for the observation/action conventions
+    and :func:`reward_fn` for the reward.
+    """
 
-  def __init__(self, backend: str = 'generalized', **kwargs):
-    sys = mjcf.loads(_CARTPOLE_XML)
-    n_frames = 1
-    if backend in ('positional', 'spring'):
-      sys = sys.tree_replace({'opt.timestep': 0.0025})
-      n_frames = 4
-    kwargs['n_frames'] = kwargs.get('n_frames', n_frames)
-    super().__init__(sys=sys, backend=backend, **kwargs)
+    def __init__(self, backend: str = "generalized", **kwargs):
+        sys = mjcf.loads(_CARTPOLE_XML)
+        n_frames = 1
+        if backend in ("positional", "spring"):
+            sys = sys.tree_replace({"opt.timestep": 0.0025})
+            n_frames = 4
+        kwargs["n_frames"] = kwargs.get("n_frames", n_frames)
+        super().__init__(sys=sys, backend=backend, **kwargs)
 
-  def reset(self, rng: jax.Array) -> State:
-    """Pole down (``theta = pi``) with N(0, 0.01^2) noise on q and qd."""
-    rng_q, rng_qd = jax.random.split(rng)
-    q = jnp.array([0.0, jnp.pi]) + 0.01 * jax.random.normal(rng_q, (2,))
-    qd = 0.01 * jax.random.normal(rng_qd, (2,))
-    pipeline_state = self.pipeline_init(q, qd)
-    obs = self._get_obs(pipeline_state)
-    reward, done = jnp.zeros(2)
-    return State(pipeline_state, obs, reward, done, {}, {})
+    def reset(self, rng: jax.Array) -> State:
+        """Pole down (``theta = pi``) with N(0, 0.01^2) noise on q and qd."""
+        rng_q, rng_qd = jax.random.split(rng)
+        q = jnp.array([0.0, jnp.pi]) + 0.01 * jax.random.normal(rng_q, (2,))
+        qd = 0.01 * jax.random.normal(rng_qd, (2,))
+        pipeline_state = self.pipeline_init(q, qd)
+        obs = self._get_obs(pipeline_state)
+        reward, done = jnp.zeros(2)
+        return State(pipeline_state, obs, reward, done, {}, {})
 
-  def step(self, state: State, action: jax.Array) -> State:
-    """One 0.01 s step; ``action`` of shape ``(1,)`` in ``[-1, 1]``."""
-    lo = self.sys.actuator.ctrl_range[:, 0]
-    hi = self.sys.actuator.ctrl_range[:, 1]
-    ctrl = jnp.clip((action + 1.0) * (hi - lo) * 0.5 + lo, lo, hi)
-    pipeline_state = self.pipeline_step(state.pipeline_state, ctrl)
-    obs = self._get_obs(pipeline_state)
-    reward = reward_fn(obs, ctrl)
-    done = terminated(obs).astype(jnp.float32)
-    return state.replace(
-        pipeline_state=pipeline_state, obs=obs, reward=reward, done=done
-    )
+    def step(self, state: State, action: jax.Array) -> State:
+        """One 0.01 s step; ``action`` of shape ``(1,)`` in ``[-1, 1]``."""
+        lo = self.sys.actuator.ctrl_range[:, 0]
+        hi = self.sys.actuator.ctrl_range[:, 1]
+        ctrl = jnp.clip((action + 1.0) * (hi - lo) * 0.5 + lo, lo, hi)
+        pipeline_state = self.pipeline_step(state.pipeline_state, ctrl)
+        obs = self._get_obs(pipeline_state)
+        reward = reward_fn(obs, ctrl)
+        done = terminated(obs).astype(jnp.float32)
+        return state.replace(pipeline_state=pipeline_state, obs=obs, reward=reward, done=done)
 
-  @property
-  def action_size(self) -> int:
-    return 1
+    @property
+    def action_size(self) -> int:
+        return 1
 
-  def _get_obs(self, pipeline_state: base.State) -> jax.Array:
-    """``[x, cos(theta), sin(theta), x_dot, theta_dot]``, shape ``(5,)``."""
-    x, theta = pipeline_state.q[0], pipeline_state.q[1]
-    x_dot, theta_dot = pipeline_state.qd[0], pipeline_state.qd[1]
-    return jnp.stack(
-        [x, jnp.cos(theta), jnp.sin(theta), x_dot, theta_dot]
-    )
+    def _get_obs(self, pipeline_state: base.State) -> jax.Array:
+        """``[x, cos(theta), sin(theta), x_dot, theta_dot]``, shape ``(5,)``."""
+        x, theta = pipeline_state.q[0], pipeline_state.q[1]
+        x_dot, theta_dot = pipeline_state.qd[0], pipeline_state.qd[1]
+        return jnp.stack([x, jnp.cos(theta), jnp.sin(theta), x_dot, theta_dot])

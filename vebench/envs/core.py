@@ -109,8 +109,9 @@ class Env(abc.ABC):
         """Termination from the observation alone, any leading axes (for learned models)."""
 
 
-def step_and_reset(env: Env, state: EnvState, action: jax.Array, key: jax.Array,
-                   behaviour_logp: jax.Array) -> tuple[EnvState, Transition]:
+def step_and_reset(
+    env: Env, state: EnvState, action: jax.Array, key: jax.Array, behaviour_logp: jax.Array
+) -> tuple[EnvState, Transition]:
     """Step the real environment, record the transition, and reset when the episode ended.
 
     The recorded `next_obs` is the true successor (terminal or last state), never the reset
@@ -122,9 +123,18 @@ def step_and_reset(env: Env, state: EnvState, action: jax.Array, key: jax.Array,
     truncated = jnp.logical_and(next_state.t >= env.max_episode_steps, ~terminated)
     next_q, next_qd = env.physics(next_state)
     transition = Transition(
-        obs=state.obs, action=action, reward=reward, next_obs=next_state.obs,
-        terminated=terminated, truncated=truncated, q=q, qd=qd, next_q=next_q,
-        next_qd=next_qd, behaviour_logp=behaviour_logp)
+        obs=state.obs,
+        action=action,
+        reward=reward,
+        next_obs=next_state.obs,
+        terminated=terminated,
+        truncated=truncated,
+        q=q,
+        qd=qd,
+        next_q=next_q,
+        next_qd=next_qd,
+        behaviour_logp=behaviour_logp,
+    )
     done = jnp.logical_or(terminated, truncated)
     fresh = env.reset(key)
     next_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, next_state)

@@ -1,7 +1,8 @@
 """A one-dimensional point mass: a cheap, exactly known system for unit tests (not in the study).
 
 Physics: position x, velocity v, force u = action in [-1, 1], time step 0.1 s, semi-implicit Euler:
-v' = v + 0.1 u, x' = x + 0.1 v'. Reward -(x'^2) - 0.01 u^2 per control step; terminated when |x'| > 2.
+v' = v + 0.1 u, x' = x + 0.1 v'. Reward -(x'^2) - 0.01 u^2 per control step; terminated when
+|x'| > 2.
 """
 
 from __future__ import annotations
@@ -39,13 +40,16 @@ class PointMass(Env):
             v = xv[1] + DT * u
             x = xv[0] + DT * v
             nxt = jnp.stack([x, v])
-            total = total + jnp.where(done, 0.0, -(x ** 2) - 0.01 * u ** 2)
+            total = total + jnp.where(done, 0.0, -(x**2) - 0.01 * u**2)
             nxt = jnp.where(done, xv, nxt)
             return (nxt, total, done | (jnp.abs(nxt[0]) > 2.0)), None
 
         (xv, reward, terminated), _ = jax.lax.scan(
-            control_step, (state.sim, jnp.zeros(()), jnp.zeros((), bool)), None,
-            length=self.action_repeat)
+            control_step,
+            (state.sim, jnp.zeros(()), jnp.zeros((), bool)),
+            None,
+            length=self.action_repeat,
+        )
         return EnvState(sim=xv, obs=xv, t=state.t), reward, terminated
 
     def physics(self, state: EnvState):

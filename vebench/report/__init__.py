@@ -1,10 +1,10 @@
 """Reports: the paper's figures and tables from a results directory.
 
-    data.py       load the runs and metrics of every store under DIR; per-run summaries
-    stats.py      interquartile mean, bootstrap confidence intervals, area under the curve
-    claims.py     the paper's seven conclusions, tested on the data
-    figures.py    matplotlib figures, each a function of DataFrames
-    timetable.py  the computation-time table (measured, and beside the paper's A100 figures)
-    markdown.py   DataFrames as Markdown tables
-    write.py      the one place that writes files: PNGs, CSV / Markdown tables, the HTML page
+data.py       load the runs and metrics of every store under DIR; per-run summaries
+stats.py      interquartile mean, bootstrap confidence intervals, area under the curve
+claims.py     the paper's seven conclusions, tested on the data
+figures.py    matplotlib figures, each a function of DataFrames
+timetable.py  the computation-time table (measured, and beside the paper's A100 figures)
+markdown.py   DataFrames as Markdown tables
+write.py      the one place that writes files: PNGs, CSV / Markdown tables, the HTML page
 """

@@ -1,25 +1,34 @@
-"""The paper's seven conclusions, each tested on the results.
+"""The paper's conclusions, each tested on the results with one verdict per claim.
 
-Every claim is tested in *cells* (an environment setting and a method), each cell gives a
-statistic with a 95% bootstrap interval over seeds and a verdict, and a claim's verdict sums up
-its cells. Claims 1-6 are tested twice, on two scores of a run (`SCORES`): its final evaluation
-return, and its mean return over training (the area under its learning curve, which is where
-faster learning shows when every method ends near the maximum). Comparisons that ask
-"on par" or "marginal" use a margin of `MARGIN` times the setting's return scale (the largest
-|IQM| of any configuration in that setting), so that they mean the same on InvertedPendulum
-(returns up to 1000) and on HalfCheetah.
+A claim is tested in *cells* (an environment setting and a method). Each cell is a linear
+contrast of the interquartile means (IQM) of independent configurations (independent seeds), with
+a 95% Yuen-Welch t interval (`stats.contrast`): the interval method whose coverage was checked by
+simulation at 3, 5 and 9 seeds for normal, skewed, heavy-tailed and collapsing returns
+(tests/test_claims_statistics.py; the percentile bootstrap covers 74-85% at 3 seeds and is not
+used here). Claims 1-6 are tested twice, on two scores of a run (`SCORES`): its final return and
+its mean return over training (AUC), where faster learning shows when every method ends near the
+maximum. Diverged runs enter by the diverged-run rule (`data.scores`) and every cell counts them.
 
-Cell verdicts: 'supported' / 'contradicted' when the interval lies on one side of the claim's
-threshold, 'inconclusive' when it straddles it, and cells without two seeds in every
-configuration they need are not cells. A claim is 'supported' when more than half its cells
-support it and none contradicts it (so claim 7, two cells, needs both), 'contradicted' when more
-than half contradict it and none supports it, 'mixed' when some cells do each, otherwise
-'inconclusive'; 'not enough data' when it has no cell.
+One verdict per claim, that does not drift with the number of cells: the claim's *pooled* test.
+Each cell's contrast is divided by its setting's return scale (the largest |IQM| of any
+configuration there), the cells are averaged, and the average (itself a linear contrast of the
+same independent configurations, so with its own Yuen-Welch interval) is tested against the
+claim's threshold: 'supported' when the 95% interval lies on the claim's side, 'contradicted'
+when it lies on the other side, 'inconclusive' when it straddles it. Settings where the claim
+holds narrow that interval; they cannot turn a supported claim into anything else except by the
+interval's own 2.5% error. With fewer than `MIN_SEEDS` seeds in a configuration a cell is 'too
+few seeds (n = k)' and leaves the pool. Each cell is also flagged when it supports (or
+contradicts) the claim on its own after Holm's correction over the claim's cells (family-wise
+error 2.5% per direction): the table says how many cells do, which is detail, not the verdict.
+
+Thresholds: claims that say "marginal" or "on par" use `MARGIN` times the setting's return scale
+(10%), so they mean the same on InvertedPendulum (returns up to 250) and on HalfCheetah.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
@@ -28,19 +37,50 @@ from vebench.report import stats
 from vebench.report.data import ROW_LABEL, h0_sources, target_variance_frame
 
 SCORES = {"final": "final return", "auc": "mean return over training"}
-TARGET_SCORE = "target statistics"   # claim 7's cells: no return score
+TARGET_SCORE = "target statistics"  # claim 7's cells: no return score
 MARGIN = 0.1
+ALPHA = 0.025  # per direction: a 95% two-sided interval on one side of the threshold
+MIN_SEEDS = 3  # the smallest n at which the interval covered >= 90% in every simulated world
+PAPER_PEAK_H = 5  # "close to all variants of SAC reach their peak performance for H = 5"
 CONFIG = ["setting", "agent", "expansion", "model", "particles", "horizon"]
 
 CLAIMS = {
     1: "Return gains shrink with each additional step of the horizon H (CE, Retrace)",
     2: "The oracle model is only marginally better than the learned model at equal H",
-    3: "Model-free Retrace is on par with model-based critic expansion",
+    3: "Model-based critic expansion is only marginally better than model-free Retrace",
     4: "Actor expansion degrades at long horizons, even with the oracle",
     5: "DDPG shows the same pattern, so target variance is not the cause",
     6: "More particles do not change the picture",
     7: "Target variance grows with H while the target mean barely moves",
+    8: "Actor expansion's actor-gradient spread grows with H; the critic's gradients stay flat",
+    9: "The H-step target gets closer to the Monte-Carlo return with H (Wasserstein distance)",
+    10: "Model-free Retrace is faster in wall-clock time than critic expansion at H = 5",
 }
+# Claims whose cells compare per-run diagnostics, not returns: one score each.
+DIAGNOSTIC_CLAIMS = {
+    7: TARGET_SCORE,
+    8: "gradient statistics",
+    9: TARGET_SCORE,
+    10: "training time",
+}
+GRADIENT_FLAT = float(np.log(2.0))  # "flat": the critic's spread changes by less than 2x
+PAPER_SPEEDUP = 15.0  # "up to 15x faster in wall-clock time" at H = 5
+
+
+@dataclasses.dataclass(frozen=True)
+class Comparison:
+    """What a cell tests: sum_k weight_k IQM(config_k) against `threshold`.
+
+    kind: 'above' (the claim holds when the contrast exceeds the threshold), 'below', or
+    'within' (|contrast| <= threshold). scale: the setting's return scale, for pooling."""
+
+    claim: int
+    where: str
+    statistic: str
+    terms: tuple[tuple[tuple, float], ...]
+    kind: str
+    threshold: float
+    scale: float
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,44 +90,70 @@ class Cell:
     statistic: str
     estimate: stats.Estimate
     verdict: str
-    score: str = TARGET_SCORE   # a name in SCORES' values, for claims 1-6
+    score: str = TARGET_SCORE  # a name in SCORES' values, for claims 1-6
+    p_support: float = float("nan")
+    p_contradict: float = float("nan")
+    diverged: int = 0  # runs of the cell's configurations that diverged
+    note: str = ""  # e.g. claim 1's peak H
+    comparison: Comparison | None = None
+    samples: dict | None = None  # config key -> its scores, for the pooled test
+    part: str = ""  # claims of two halves (7, 8): which half; each half is pooled on its own
 
 
-def _scores(runs: pd.DataFrame, score: str) -> dict[tuple, np.ndarray]:
-    """config tuple -> the scores of its runs (NaN scores dropped later)."""
-    return {key: g[score].to_numpy(float) for key, g in runs.groupby(CONFIG)}
+def p_values(est: stats.Estimate, kind: str, threshold: float) -> tuple[float, float]:
+    """One-sided p-values (support, contradict) of a t-interval estimate against the claim's
+    threshold. 'within' is two one-sided tests (support: both sides inside; contradict: either
+    side outside, Bonferroni over the two)."""
+    if kind == "above":
+        return est.p_above(threshold), est.p_below(threshold)
+    if kind == "below":
+        return est.p_below(threshold), est.p_above(threshold)
+    support = max(est.p_above(-threshold), est.p_below(threshold))
+    contradict = min(1.0, 2 * min(est.p_above(threshold), est.p_below(-threshold)))
+    return support, contradict
 
 
-def _scale(runs: pd.DataFrame, score: str) -> dict[str, float]:
-    iqms = runs.groupby(CONFIG)[score].apply(lambda s: float(stats.iqm(s.dropna())) if
-                                             s.notna().any() else 0.0)
-    return {setting: max(float(np.abs(v).max()), 1e-8)
-            for setting, v in iqms.groupby(level="setting")}
-
-
-def _enough(*samples: np.ndarray) -> bool:
-    return all(np.isfinite(s).sum() >= 2 for s in samples)
-
-
-def _verdict(est: stats.Estimate, support, contradict) -> str:
-    if support(est):
+def verdict_of(est: stats.Estimate, p_support: float, p_contradict: float) -> str:
+    if est.n < MIN_SEEDS:
+        return f"too few seeds (n = {est.n})"
+    if p_support < ALPHA:
         return "supported"
-    if contradict(est):
+    if p_contradict < ALPHA:
         return "contradicted"
     return "inconclusive"
 
 
+# ----- building the comparisons ---------------------------------------------------------------
+def _scores(runs: pd.DataFrame, score: str) -> dict[tuple, np.ndarray]:
+    """config tuple -> the scores of its runs (NaN scores are dropped by the statistics)."""
+    return {key: g[score].to_numpy(float) for key, g in runs.groupby(CONFIG)}
+
+
+def _diverged(runs: pd.DataFrame) -> dict[tuple, int]:
+    return {key: int((g.status == "diverged").sum()) for key, g in runs.groupby(CONFIG)}
+
+
+def _scale(runs: pd.DataFrame, score: str) -> dict[str, float]:
+    iqms = runs.groupby(CONFIG)[score].apply(
+        lambda s: float(stats.iqm(s.dropna())) if s.notna().any() else 0.0
+    )
+    return {
+        setting: max(float(np.abs(v).max()), 1e-8) for setting, v in iqms.groupby(level="setting")
+    }
+
+
 def _curves(scores: dict[tuple, np.ndarray], agent: str, expansions: tuple[str, ...]):
-    """Horizon curves: (setting, agent, expansion, model, particles) -> {H: scores}, the H = 0
-    point from `data.h0_sources`."""
-    curves: dict[tuple, dict[int, np.ndarray]] = {}
-    for (setting, ag, exp, model, p, h), s in scores.items():
+    """Horizon curves: (setting, agent, expansion, model, particles) -> {H: config key}, the
+    H = 0 point from `data.h0_sources`."""
+    curves: dict[tuple, dict[int, tuple]] = {}
+    for key in scores:
+        setting, ag, exp, model, p, h = key
         if ag == agent and exp in expansions and h > 0:
-            curves.setdefault((setting, ag, exp, model, p), {})[h] = s
+            curves.setdefault((setting, ag, exp, model, p), {})[h] = key
     for (setting, ag, exp, model, p), curve in curves.items():
         for e, m in h0_sources(exp, model):
             if (setting, ag, e, m, p, 0) in scores:
-                curve[0] = scores[(setting, ag, e, m, p, 0)]
+                curve[0] = (setting, ag, e, m, p, 0)
                 break
     return {k: dict(sorted(v.items())) for k, v in curves.items()}
 
@@ -97,104 +163,326 @@ def _name(setting, agent, exp, model, p, h=None) -> str:
     return label + (f" H={h}" if h is not None else "")
 
 
-def diminishing_cells(scores, agent: str, claim: int) -> list[Cell]:
-    """Per horizon curve with H = 0 and two positive H: the gain per step of the first step(s),
-    (S(H1) - S(0)) / H1, minus the gain per step after it, (S(Hmax) - S(H1)) / (Hmax - H1).
-    Positive: gains shrink. Supported when the interval is above 0."""
-    cells = []
+def shrinking_gain_weights(horizons: Sequence[int]) -> list[float]:
+    """Weights on IQM(H_0..H_K) of: the first step's gain per unit H minus the mean per-unit-H
+    gain of the later steps, g_0 - mean(g_1..g_{K-1}) with g_i = (S(H_{i+1}) - S(H_i)) /
+    (H_{i+1} - H_i). Positive: the gain of each additional step is smaller (the paper's
+    'diminishing return'). Needs K >= 2 (three horizons)."""
+    k = len(horizons) - 1
+    w = np.zeros(k + 1)
+    for i in range(k):
+        step = 1.0 / (horizons[i + 1] - horizons[i])
+        factor = 1.0 if i == 0 else -1.0 / (k - 1)
+        w[i + 1] += factor * step
+        w[i] -= factor * step
+    return w.tolist()
+
+
+def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
+    """Per CE / Retrace horizon curve with H = 0 and at least two H > 0: the shrinking-gain
+    contrast (`shrinking_gain_weights`) over all its horizons, > 0."""
+    out = []
     for key, curve in _curves(scores, agent, ("critic", "retrace")).items():
-        hs = [h for h in curve if h > 0]
-        if 0 not in curve or len(hs) < 2 or not _enough(curve[0], curve[hs[0]], curve[hs[-1]]):
+        hs = list(curve)
+        if 0 not in curve or len(hs) < 3:
             continue
-        h1, hm = hs[0], hs[-1]
+        weights = shrinking_gain_weights(hs)
+        terms = tuple((curve[h], w) for h, w in zip(hs, weights, strict=True))
+        out.append(
+            Comparison(
+                claim,
+                _name(*key),
+                f"gain/step of H 0->{hs[1]} minus the mean "
+                f"gain/step after it (H = {','.join(map(str, hs))})",
+                terms,
+                "above",
+                0.0,
+                scale[key[0]],
+            )
+        )
+    return out
 
-        def gain_shrinkage(s0, s1, sm, h1=h1, hm=hm):
-            return (stats.iqm(s1) - stats.iqm(s0)) / h1 - (stats.iqm(sm) - stats.iqm(s1)) / (hm - h1)
 
-        est = stats.bootstrap([curve[0], curve[h1], curve[hm]], gain_shrinkage)
-        cells.append(Cell(claim, _name(*key), f"gain/step H 0->{h1} minus H {h1}->{hm}", est,
-                          _verdict(est, lambda e: e.lo > 0, lambda e: e.hi < 0)))
-    return cells
-
-
-def degradation_cells(scores, agent: str, claim: int) -> list[Cell]:
-    """Per AE curve with two positive H: S(Hmax) - S(Hmin), Hmin the shortest H > 0 (AE's best
-    in the paper). Supported (degrades) when the interval is below 0."""
-    cells = []
+def degradation(scores, scale, agent: str, claim: int, models) -> list[Comparison]:
+    """Per AE curve with two H > 0: S(Hmax) - S(Hmin) < 0 (Hmin: the shortest H > 0)."""
+    out = []
     for key, curve in _curves(scores, agent, ("actor",)).items():
         hs = [h for h in curve if h > 0]
-        if len(hs) < 2 or not _enough(curve[hs[0]], curve[hs[-1]]):
+        if len(hs) < 2 or key[3] not in models:
             continue
-        est = stats.iqm_difference(curve[hs[-1]], curve[hs[0]])
-        cells.append(Cell(claim, _name(*key), f"S(H={hs[-1]}) - S(H={hs[0]})", est,
-                          _verdict(est, lambda e: e.hi < 0, lambda e: e.lo > 0)))
-    return cells
+        terms = ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0))
+        out.append(
+            Comparison(
+                claim,
+                _name(*key),
+                f"S(H={hs[-1]}) - S(H={hs[0]})",
+                terms,
+                "below",
+                0.0,
+                scale[key[0]],
+            )
+        )
+    return out
 
 
-def _paired_cells(scores, scale, claim: int, pairs, statistic: str, equivalence: bool):
-    """For each (a_key, b_key, where): the IQM difference S(a) - S(b) against the margin.
-    equivalence: supported when the interval lies within +-margin (contradicted when it lies
-    outside it); else one-sided: supported when its upper end is at most +margin."""
-    cells = []
+def paired(scores, scale, claim: int, pairs, statistic: str, kind: str) -> list[Comparison]:
+    """For each (a_key, b_key, where) present: S(a) - S(b) against MARGIN x the scale."""
+    out = []
     for a_key, b_key, where in pairs:
-        a, b = scores.get(a_key), scores.get(b_key)
-        if a is None or b is None or not _enough(a, b):
-            continue
-        m = MARGIN * scale[a_key[0]]
-        est = stats.iqm_difference(a, b)
-        if equivalence:
-            verdict = _verdict(est, lambda e: -m <= e.lo and e.hi <= m,
-                               lambda e: e.lo > m or e.hi < -m)
-        else:
-            verdict = _verdict(est, lambda e: e.hi <= m, lambda e: e.lo > m)
-        cells.append(Cell(claim, where, f"{statistic} (margin {m:.3g})", est, verdict))
+        if a_key in scores and b_key in scores:
+            m = MARGIN * scale[a_key[0]]
+            out.append(
+                Comparison(
+                    claim,
+                    where,
+                    f"{statistic} (margin {m:.3g})",
+                    ((a_key, 1.0), (b_key, -1.0)),
+                    kind,
+                    m,
+                    scale[a_key[0]],
+                )
+            )
+    return out
+
+
+def comparisons(scores, scale) -> list[Comparison]:
+    """Every comparison behind claims 1-6 for one score."""
+    oracle = [
+        (k, (*k[:3], "learned", *k[4:]), _name(*k[:2], k[2], "oracle", *k[4:]))
+        for k in scores
+        if k[3] == "oracle" and k[5] > 0
+    ]
+    retrace = [
+        (
+            k,
+            (k[0], k[1], "retrace", "none", k[4], k[5]),
+            f"{k[0]}: {k[1].upper()} CE {k[3]} vs Retrace H={k[5]}",
+        )
+        for k in scores
+        if k[2] == "critic" and k[4] == 1 and k[5] > 0
+    ]
+    particles = [
+        (k, (*k[:4], 1, k[5]), _name(*k[:5], k[5]) + " vs P=1")
+        for k in scores
+        if k[4] > 1 and k[5] > 0
+    ]
+    return (
+        diminishing(scores, scale, "sac", 1)
+        + paired(scores, scale, 2, oracle, "S(oracle) - S(learned)", "below")
+        + paired(scores, scale, 3, retrace, "S(CE) - S(Retrace)", "below")
+        + degradation(scores, scale, "sac", 4, ("oracle",))
+        + diminishing(scores, scale, "ddpg", 5)
+        + degradation(scores, scale, "ddpg", 5, ("oracle", "learned"))
+        + paired(scores, scale, 6, particles, "S(P>1) - S(P=1)", "within")
+    )
+
+
+# ----- evaluating them ----------------------------------------------------------------------
+def evaluate(c: Comparison, scores, diverged, score: str) -> Cell:
+    est = stats.contrast([scores[k] for k, _ in c.terms], [w for _, w in c.terms])
+    p_support, p_contradict = p_values(est, c.kind, c.threshold)
+    return Cell(
+        c.claim,
+        c.where,
+        c.statistic,
+        est,
+        verdict_of(est, p_support, p_contradict),
+        score,
+        p_support,
+        p_contradict,
+        sum(diverged.get(k, 0) for k, _ in c.terms),
+        comparison=c,
+        samples={k: scores[k] for k, _ in c.terms},
+    )
+
+
+def peak_note(c: Comparison, scores, resamples: int = 2000) -> str:
+    """Claim 1's companion: the H of the highest IQM, and the central 95% of its bootstrap
+    distribution (configurations resampled independently), beside the paper's H = 5."""
+    keys = [k for k, _ in c.terms]
+    hs = [k[5] for k in keys]
+    rng = np.random.default_rng(stats.SEED)
+    samples = [scores[k][np.isfinite(scores[k])] for k in keys]
+    if min(len(s) for s in samples) < 2:
+        return ""
+    draws = np.stack(
+        [stats.iqm(s[rng.integers(0, len(s), (resamples, len(s)))]) for s in samples], axis=-1
+    )
+    peaks = np.asarray(hs)[np.argmax(draws, axis=-1)]
+    best = hs[int(np.argmax([stats.iqm(s) for s in samples]))]
+    lo, hi = np.quantile(peaks, [0.025, 0.975], method="nearest")
+    return f"peak at H = {best} (bootstrap 95%: H {lo}-{hi}; paper: H = {PAPER_PEAK_H})"
+
+
+def pooled(cells: list[Cell]) -> Cell | None:
+    """The claim's one test: the mean over its cells (with enough seeds) of contrast / scale,
+    each oriented so that the claim holds above its threshold ('below' cells negated; a claim
+    of 'within' cells stays 'within'), against the mean oriented threshold. None without such
+    cells."""
+    usable = [c for c in cells if c.comparison is not None and c.estimate.n >= MIN_SEEDS]
+    if not usable:
+        return None
+    within = all(c.comparison.kind == "within" for c in usable)
+    if not within and any(c.comparison.kind == "within" for c in usable):
+        raise ValueError("a claim cannot pool 'within' cells with one-sided ones")
+    weights: dict[tuple, float] = {}
+    scores = {k: v for c in usable for k, v in c.samples.items()}
+    thresholds = []
+    for c in usable:
+        sign = -1.0 if c.comparison.kind == "below" else 1.0
+        for key, w in c.comparison.terms:
+            weights[key] = weights.get(key, 0.0) + sign * w / c.comparison.scale / len(usable)
+        thresholds.append(sign * c.comparison.threshold / c.comparison.scale)
+    keys = list(weights)
+    est = stats.contrast([scores[k] for k in keys], [weights[k] for k in keys])
+    threshold = float(np.mean(thresholds))
+    kind = "within" if within else "above"
+    p_support, p_contradict = p_values(est, kind, threshold)
+    return Cell(
+        usable[0].claim,
+        f"pooled over {len(usable)} cells",
+        f"mean of the oriented contrast / return scale ({kind} {threshold:.3g})",
+        est,
+        verdict_of(est, p_support, p_contradict),
+        usable[0].score,
+        p_support,
+        p_contradict,
+        sum(c.diverged for c in usable),
+    )
+
+
+def holm_counts(cells: list[Cell]) -> tuple[int, int]:
+    """Cells that support / contradict the claim on their own after Holm's correction."""
+    usable = [c for c in cells if c.estimate.n >= MIN_SEEDS]
+    support = stats.holm([c.p_support for c in usable], ALPHA)
+    contradict = stats.holm([c.p_contradict for c in usable], ALPHA)
+    return sum(support), sum(contradict)
+
+
+# ----- claims 7-10: per-run diagnostics -------------------------------------------------------
+def _per_run_mean(frame: pd.DataFrame, runs: pd.DataFrame, transform=np.log) -> dict:
+    """config key -> per-run means over training of transform(value). frame: a metric's rows
+    (run_id, value); runs: `data.per_run` rows."""
+    ok = frame[np.isfinite(frame.value) & (frame.value > 0)]
+    by_run = ok.assign(v=transform(ok.value)).groupby("run_id").v.mean()
+    joined = runs.set_index("run_id").join(by_run, how="inner")
+    return {key: g.v.to_numpy(float) for key, g in joined.reset_index().groupby(CONFIG)}
+
+
+def _diagnostic_cell(c: Comparison, samples: dict, score: str, part: str) -> Cell:
+    cell = evaluate(c, samples, {}, score)
+    return dataclasses.replace(cell, part=part)
+
+
+def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
+    """Per AE curve with two H > 0, each run's mean over training of log(gradient std): the
+    actor's at Hmax minus at Hmin above 0 (it grows), the critic's within +-log 2 (flat)."""
+    cells = []
+    for metric, part, kind, threshold in (
+        ("actor_grad_std", "actor", "above", 0.0),
+        ("critic_grad_std", "critic", "within", GRADIENT_FLAT),
+    ):
+        per_run = _per_run_mean(metrics[metrics.metric == metric], runs)
+        for agent in ("sac", "ddpg"):
+            for key, curve in _curves(per_run, agent, ("actor",)).items():
+                hs = [h for h in curve if h > 0]
+                if len(hs) < 2:
+                    continue
+                terms = ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0))
+                c = Comparison(
+                    8,
+                    _name(*key) + f" ({part})",
+                    f"mean log {metric}: H={hs[-1]} minus H={hs[0]}",
+                    terms,
+                    kind,
+                    threshold,
+                    1.0,
+                )
+                cells.append(_diagnostic_cell(c, per_run, DIAGNOSTIC_CLAIMS[8], part))
     return cells
 
 
-def oracle_cells(scores, scale) -> list[Cell]:
-    pairs = [(k, (*k[:3], "learned", *k[4:]), _name(*k[:2], k[2], "oracle", *k[4:]))
-             for k in scores if k[3] == "oracle" and k[5] > 0]
-    return _paired_cells(scores, scale, 2, pairs, "S(oracle) - S(learned)", equivalence=False)
-
-
-def retrace_cells(scores, scale) -> list[Cell]:
-    pairs = [(k, (k[0], k[1], "retrace", "none", k[4], k[5]),
-              f"{k[0]}: {k[1].upper()} CE {k[3]} vs Retrace H={k[5]}")
-             for k in scores if k[2] == "critic" and k[4] == 1 and k[5] > 0]
-    return _paired_cells(scores, scale, 3, pairs, "S(CE) - S(Retrace)", equivalence=True)
-
-
-def particle_cells(scores, scale) -> list[Cell]:
-    pairs = [(k, (*k[:4], 1, k[5]), _name(*k[:5], k[5]) + " vs P=1")
-             for k in scores if k[4] > 1 and k[5] > 0]
-    return _paired_cells(scores, scale, 6, pairs, "S(P>1) - S(P=1)", equivalence=True)
-
-
-def variance_cells(tv: pd.DataFrame) -> list[Cell]:
-    """From the target-variance suite's metrics (`data.target_variance_frame`): per setting,
-    over (run, checkpoint) points, the mean log ratio log(var(Hmax) / var(Hmin)) (supported when
-    above 0) and the mean relative change of the target mean |mean(Hmax) - mean(Hmin)| /
-    |mean(Hmin)| (supported when below `MARGIN`)."""
+def target_cells(tv: pd.DataFrame) -> list[Cell]:
+    """From the target-variance suite (`data.target_variance_frame`), per setting, with the run
+    (seed) as the unit of independence (checkpoints of one run are not independent): each
+    run's mean over its checkpoints of log(var(Hmax) / var(Hmin)) (claim 7, above 0), of the
+    symmetric relative change of the target mean |m(Hmax) - m(Hmin)| / max(|m(Hmin)|,
+    |m(Hmax)|) (claim 7, below MARGIN; bounded by 2 and stable near zero), and of
+    log(W(Hmax) / W(Hmin)) (claim 9, below 0)."""
     cells = []
     for setting, g in tv.groupby("setting"):
         hs = sorted(g.h.unique())
         if len(hs) < 2:
             continue
         wide = g.pivot_table(index=["run_id", "env_step"], columns=["kind", "h"], values="value")
-        var_lo, var_hi = wide[("target_var", hs[0])], wide[("target_var", hs[-1])]
-        mean_lo, mean_hi = wide[("target_mean", hs[0])], wide[("target_mean", hs[-1])]
-        log_ratio = np.log(np.maximum(var_hi, 1e-12) / np.maximum(var_lo, 1e-12)).to_numpy()
-        rel = (np.abs(mean_hi - mean_lo) / np.maximum(np.abs(mean_lo), 1e-8)).to_numpy()
-        if not _enough(log_ratio):
-            continue
-        est = stats.bootstrap([log_ratio], lambda x: x.mean(axis=-1))
-        cells.append(Cell(7, f"{setting}: target variance", f"mean log(var H={hs[-1]} / "
-                          f"var H={hs[0]}) over checkpoints", est,
-                          _verdict(est, lambda e: e.lo > 0, lambda e: e.hi < 0)))
-        est = stats.bootstrap([rel], lambda x: x.mean(axis=-1))
-        cells.append(Cell(7, f"{setting}: target mean", f"mean |mean H={hs[-1]} - mean "
-                          f"H={hs[0]}| / |mean H={hs[0]}| (margin {MARGIN})", est,
-                          _verdict(est, lambda e: e.hi <= MARGIN, lambda e: e.lo > MARGIN)))
+        lo, hi = hs[0], hs[-1]
+        tiny = 1e-12
+        mean_lo, mean_hi = wide[("target_mean", lo)], wide[("target_mean", hi)]
+        values = {
+            "variance": np.log(
+                np.maximum(wide[("target_var", hi)], tiny)
+                / np.maximum(wide[("target_var", lo)], tiny)
+            ),
+            "mean": np.abs(mean_hi - mean_lo)
+            / np.maximum(np.maximum(np.abs(mean_lo), np.abs(mean_hi)), 1e-8),
+            "wasserstein": np.log(
+                np.maximum(wide[("wasserstein", hi)], tiny)
+                / np.maximum(wide[("wasserstein", lo)], tiny)
+            ),
+        }
+        specs = {
+            "variance": (7, "above", 0.0, f"mean log(var H={hi} / var H={lo}), per run"),
+            "mean": (
+                7,
+                "below",
+                MARGIN,
+                f"relative change of the target mean H={lo} -> H={hi}, per run (margin {MARGIN})",
+            ),
+            "wasserstein": (9, "below", 0.0, f"mean log(W H={hi} / W H={lo}), per run"),
+        }
+        for part, v in values.items():
+            claim, kind, threshold, text = specs[part]
+            key = (setting, part)
+            samples = {key: v.groupby(level="run_id").mean().to_numpy(float)}
+            c = Comparison(
+                claim, f"{setting}: target {part}", text, ((key, 1.0),), kind, threshold, 1.0
+            )
+            cells.append(_diagnostic_cell(c, samples, TARGET_SCORE, part if claim == 7 else ""))
+    return cells
+
+
+def timing_cells(runs: pd.DataFrame) -> list[Cell]:
+    """Per setting and device with CE (oracle or learned) and Retrace at H = 5: the ratio of
+    their median training times (wall minus compile, one program per seed group). A timing is
+    one measurement per program, not a distribution over seeds: no interval; supported when
+    Retrace is faster (ratio > 1), beside the paper's 'up to 15x'."""
+    from vebench.report import timetable
+
+    table = timetable.measured(runs)
+    cells = []
+    if table.empty:
+        return cells
+    at5 = table[(table.horizon == 5) & (table.particles == 1)]
+    for (setting, agent, device), g in at5.groupby(["setting", "agent", "device"]):
+        retrace = g[g.expansion == "retrace"]
+        for _, ce in g[g.expansion == "critic"].iterrows():
+            if retrace.empty:
+                continue
+            ratio = float(ce.seconds / retrace.seconds.iloc[0])
+            n = int(min(ce.programs, retrace.programs.iloc[0]))
+            est = stats.Estimate(ratio, float("nan"), float("nan"), n)
+            verdict = "supported" if ratio > 1 else "contradicted"
+            cells.append(
+                Cell(
+                    10,
+                    f"{setting}: {agent.upper()} CE {ce.model} vs Retrace H=5 on {device}",
+                    "time(CE) / time(Retrace)",
+                    est,
+                    verdict,
+                    DIAGNOSTIC_CLAIMS[10],
+                    note=f"{ratio:.1f}x (paper: up to {PAPER_SPEEDUP:.0f}x)",
+                )
+            )
     return cells
 
 
@@ -203,64 +491,147 @@ def all_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
     metrics: tidy metric rows."""
     cells: list[Cell] = []
     if not runs.empty:
+        diverged = _diverged(runs)
         for score, name in SCORES.items():
             scores, scale = _scores(runs, score), _scale(runs, score)
-            mine = diminishing_cells(scores, "sac", 1)
-            mine += oracle_cells(scores, scale)
-            mine += retrace_cells(scores, scale)
-            mine += degradation_cells({k: v for k, v in scores.items() if k[3] != "learned"},
-                                      "sac", 4)
-            mine += diminishing_cells(scores, "ddpg", 5) + degradation_cells(scores, "ddpg", 5)
-            mine += particle_cells(scores, scale)
-            cells += [dataclasses.replace(c, score=name) for c in mine]
-        cells += variance_cells(target_variance_frame(metrics, runs))
+            for c in comparisons(scores, scale):
+                cell = evaluate(c, scores, diverged, name)
+                if c.claim in (1, 5) and c.kind == "above":
+                    cell = dataclasses.replace(cell, note=peak_note(c, scores))
+                cells.append(cell)
+        cells += target_cells(target_variance_frame(metrics, runs))
+        cells += gradient_cells(runs, metrics)
+        cells += timing_cells(runs)
     return cells
 
 
-def summarise(cells: list[Cell]) -> str:
-    n = {v: sum(c.verdict == v for c in cells) for v in ("supported", "contradicted",
-                                                         "inconclusive")}
+def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
+    """The claim's verdict and the pooled cell behind it. A claim of two halves (7, 8) pools
+    each half on its own and needs both: supported when both are, contradicted when either is.
+    Claim 10 (timings, no intervals): supported when Retrace is faster in every timed cell,
+    contradicted when in none, else mixed."""
     if not cells:
-        return "not enough data"
-    if n["supported"] and n["contradicted"]:
-        return "mixed"
-    if n["supported"] * 2 > len(cells) and not n["contradicted"]:
-        return "supported"
-    if n["contradicted"] * 2 > len(cells) and not n["supported"]:
-        return "contradicted"
-    return "inconclusive"
+        return "not enough data", None
+    if cells[0].claim == 10:
+        supported = sum(c.verdict == "supported" for c in cells)
+        return (
+            "supported"
+            if supported == len(cells)
+            else "contradicted"
+            if supported == 0
+            else "mixed"
+        ), None
+    usable = [c for c in cells if c.estimate.n >= MIN_SEEDS]
+    if not usable:
+        return f"too few seeds (n = {max(c.estimate.n for c in cells)})", None
+    parts = sorted({c.part for c in cells})
+    pools = {part: pooled([c for c in usable if c.part == part]) for part in parts}
+    if len(parts) == 1:
+        pool = pools[parts[0]]
+        return (pool.verdict if pool else "inconclusive"), pool
+    verdicts = [p.verdict if p else "inconclusive" for p in pools.values()]
+    if "contradicted" in verdicts:
+        return "contradicted", None
+    if all(v == "supported" for v in verdicts):
+        return "supported", None
+    return "inconclusive", None
 
 
 def table(cells: list[Cell]) -> pd.DataFrame:
-    """One row per claim and score: claim, statement, score, verdict, cells (supported /
-    contradicted / inconclusive of n), and the evidence: a cell of the verdict's kind, with its
-    statistic, estimate and 95% interval."""
+    """One row per claim and score: claim, statement, score, verdict (the pooled test), n (the
+    fewest seeds of a configuration used), cells (how many support / contradict on their own,
+    Holm), diverged (runs lost to divergence in those cells), evidence (the pooled estimate)
+    and reason (one line)."""
     rows = []
     for number, text in CLAIMS.items():
-        for score in ([TARGET_SCORE] if number == 7 else list(SCORES.values())):
+        scores = (
+            [DIAGNOSTIC_CLAIMS[number]] if number in DIAGNOSTIC_CLAIMS else list(SCORES.values())
+        )
+        for score in scores:
             mine = [c for c in cells if c.claim == number and c.score == score]
-            verdict = summarise(mine)
-            counts = ", ".join(f"{sum(c.verdict == v for c in mine)} {v}"
-                               for v in ("supported", "contradicted", "inconclusive"))
-            if mine:
-                shown = next((c for c in mine if c.verdict == verdict), mine[0])
-                evidence = f"{shown.where}: {shown.statistic} = {shown.estimate.text(3)}"
+            verdict, pool = claim_verdict(mine)
+            support, contradict = holm_counts(mine)
+            n = min((c.estimate.n for c in mine), default=0)
+            if pool is not None:
+                evidence = f"{pool.where}: {pool.statistic} = {pool.estimate.text(3)}"
+            elif number == 10 and mine:
+                evidence = "; ".join(f"{c.where}: {c.note}" for c in mine[:3])
+            elif mine:
+                evidence = "; ".join(f"{c.where}: {c.estimate.text(3)}" for c in mine[:2])
             else:
-                evidence = ("the results hold no comparison this claim needs with two seeds "
-                            "on each side")
-            rows.append({"claim": number, "statement": text, "score": score,
-                         "verdict": verdict,
-                         "cells": f"{counts} (of {len(mine)})" if mine else "0",
-                         "evidence": evidence})
+                evidence = "the results hold no comparison this claim needs"
+            notes = [c.note for c in mine if c.note]
+            rows.append(
+                {
+                    "claim": number,
+                    "statement": text,
+                    "score": score,
+                    "verdict": verdict,
+                    "n": n,
+                    "cells": f"{support} support, {contradict} contradict on their own (Holm) of "
+                    f"{len(mine)}"
+                    if mine
+                    else "0",
+                    "diverged": sum(c.diverged for c in mine),
+                    "evidence": evidence,
+                    "reason": reason(verdict, pool, mine) + (f"; {notes[0]}" if notes else ""),
+                }
+            )
     return pd.DataFrame(rows)
 
 
+def reason(verdict: str, pool: Cell | None, cells: list[Cell]) -> str:
+    """One line saying why."""
+    if not cells:
+        return "no configuration pair this claim compares was run"
+    if verdict.startswith("too few seeds"):
+        return f"fewer than {MIN_SEEDS} seeds in the configurations compared"
+    if pool is None:
+        return f"{sum(c.verdict == 'supported' for c in cells)} of {len(cells)} cells support"
+    side = {
+        "supported": "on the claim's side of",
+        "contradicted": "on the other side of",
+        "inconclusive": "across",
+    }.get(verdict, "across")
+    return f"the pooled 95% interval {pool.estimate.text(3)} lies {side} the threshold"
+
+
 def cells_table(cells: list[Cell]) -> pd.DataFrame:
-    """Every cell: claim, where, statistic, estimate, CI, seeds, verdict."""
-    return pd.DataFrame([{"claim": c.claim, "score": c.score, "where": c.where,
-                          "statistic": c.statistic,
-                          "estimate": c.estimate.value, "ci_low": c.estimate.lo,
-                          "ci_high": c.estimate.hi, "min_seeds": c.estimate.n,
-                          "verdict": c.verdict} for c in cells],
-                        columns=["claim", "score", "where", "statistic", "estimate", "ci_low",
-                                 "ci_high", "min_seeds", "verdict"])
+    """Every cell: claim, score, where, statistic, estimate, CI, seeds, p-values, diverged
+    runs, verdict, note."""
+    columns = [
+        "claim",
+        "score",
+        "where",
+        "statistic",
+        "estimate",
+        "ci_low",
+        "ci_high",
+        "min_seeds",
+        "p_support",
+        "p_contradict",
+        "diverged",
+        "verdict",
+        "note",
+    ]
+    return pd.DataFrame(
+        [
+            {
+                "claim": c.claim,
+                "score": c.score,
+                "where": c.where,
+                "statistic": c.statistic,
+                "estimate": c.estimate.value,
+                "ci_low": c.estimate.lo,
+                "ci_high": c.estimate.hi,
+                "min_seeds": c.estimate.n,
+                "p_support": c.p_support,
+                "p_contradict": c.p_contradict,
+                "diverged": c.diverged,
+                "verdict": c.verdict,
+                "note": c.note,
+            }
+            for c in cells
+        ],
+        columns=columns,
+    )

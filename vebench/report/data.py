@@ -21,16 +21,28 @@ from vebench.report.stats import area_under_curve
 from vebench.spec import DEFAULT_SPEC, RunSpec
 
 METHOD_FIELDS = ("agent", "expansion", "model", "particles", "horizon")
-SETTING_FIELDS = tuple(f.name for f in dataclasses.fields(RunSpec)
-                       if f.name not in METHOD_FIELDS + ("env", "profile_phases", "evals",
-                                                         "eval_episodes"))
+SETTING_FIELDS = tuple(
+    f.name
+    for f in dataclasses.fields(RunSpec)
+    if f.name not in METHOD_FIELDS + ("env", "profile_phases", "evals", "eval_episodes")
+)
 # Columns that exist only in runs of newer code; filled so that old stores load.
-OPTIONAL_COLUMNS = {"suite": "unknown", "scale": "unknown", "compile_s": np.nan,
-                    "env_steps": np.nan, "program_seeds": "", "error": ""}
+OPTIONAL_COLUMNS = {
+    "suite": "unknown",
+    "scale": "unknown",
+    "compile_s": np.nan,
+    "env_steps": np.nan,
+    "program_seeds": "",
+    "error": "",
+}
 # The figure rows of the paper, in its order: (expansion, model, label).
-METHOD_ROWS = (("critic", "oracle", "CE oracle"), ("critic", "learned", "CE learned"),
-               ("retrace", "none", "Retrace"), ("actor", "oracle", "AE oracle"),
-               ("actor", "learned", "AE learned"))
+METHOD_ROWS = (
+    ("critic", "oracle", "CE oracle"),
+    ("critic", "learned", "CE learned"),
+    ("retrace", "none", "Retrace"),
+    ("actor", "oracle", "AE oracle"),
+    ("actor", "learned", "AE learned"),
+)
 ROW_LABEL = {(e, m): label for e, m, label in METHOD_ROWS}
 EXPANSION_SHORT = {"critic": "CE", "actor": "AE", "retrace": "Retrace"}
 # Metrics of the target analysis (suite target-variance) that carry a horizon.
@@ -52,6 +64,7 @@ class Results:
     runs: pd.DataFrame
     metrics: pd.DataFrame
     stores: tuple[Path, ...]
+    damaged: tuple[str, ...] = ()  # one line per run left out because its files are damaged
 
     @property
     def empty(self) -> bool:
@@ -62,8 +75,11 @@ def find_stores(root: Path) -> list[Path]:
     """`root` and every directory below it that holds a results store (a ``runs/`` folder);
     runner scratch space (``.staging``) is skipped."""
     root = Path(root)
-    found = [p.parent for p in sorted(root.glob("**/runs")) if p.is_dir()
-             and not any(part.startswith(".") for part in p.relative_to(root).parts)]
+    found = [
+        p.parent
+        for p in sorted(root.glob("**/runs"))
+        if p.is_dir() and not any(part.startswith(".") for part in p.relative_to(root).parts)
+    ]
     return found
 
 
@@ -92,13 +108,14 @@ def _setting_labels(runs: pd.DataFrame) -> pd.Series:
     for env, group in runs.groupby("env"):
         keys = group[fields].map(str).agg("|".join, axis=1)
         counts = keys.value_counts()
-        most_common = min(counts[counts == counts.max()].index)   # ties: the first by text
+        most_common = min(counts[counts == counts.max()].index)  # ties: the first by text
         reference = group.loc[(keys == most_common).idxmax(), fields]
         for idx in group.index:
             diff = [f for f in fields if str(group.at[idx, f]) != str(reference[f])]
             if diff:
-                labels[idx] = f"{env} (" + ", ".join(f"{f}={_value(group.at[idx, f])}"
-                                                     for f in diff) + ")"
+                labels[idx] = (
+                    f"{env} (" + ", ".join(f"{f}={_value(group.at[idx, f])}" for f in diff) + ")"
+                )
     return labels
 
 
@@ -106,16 +123,23 @@ def load(root: Path) -> Results:
     """Every run (any status) and its metrics from the stores under `root`. A run found in two
     stores (suites share runs) is kept once, from the first store in path order."""
     stores = find_stores(root)
-    runs, metrics = [], []
+    runs, metrics, damaged = [], [], []
     for store in stores:
-        r = results.load_runs(store)
-        if not r.empty:
-            r = r.assign(store=str(store))
-            runs.append(r)
-            metrics.append(results.load_metrics(store))
+        contents = results.read_store(store)
+        damaged += [
+            f"{damage.line()} in {store}: left out of every statistic"
+            for damage in contents.damaged
+        ]
+        if contents.rows:
+            runs.append(results.runs_frame(list(contents.rows.values())).assign(store=str(store)))
+            metrics.append(results.metrics_frame(list(contents.metrics.values())))
     if not runs:
-        return Results(pd.DataFrame(), pd.DataFrame(columns=list(results.METRIC_COLUMNS)),
-                       tuple(stores))
+        return Results(
+            pd.DataFrame(),
+            pd.DataFrame(columns=list(results.METRIC_COLUMNS)),
+            tuple(stores),
+            tuple(damaged),
+        )
     runs_df = pd.concat(runs, ignore_index=True).drop_duplicates("run_id").reset_index(drop=True)
     for column, default in OPTIONAL_COLUMNS.items():
         if column not in runs_df:
@@ -125,8 +149,11 @@ def load(root: Path) -> Results:
     for field in SETTING_FIELDS:
         missing = runs_df[field].isna() if field in runs_df else pd.Series(True, runs_df.index)
         if missing.any():
-            column = runs_df[field].astype(object) if field in runs_df else \
-                pd.Series(None, runs_df.index, dtype=object)
+            column = (
+                runs_df[field].astype(object)
+                if field in runs_df
+                else pd.Series(None, runs_df.index, dtype=object)
+            )
             column[missing] = [defaults[field]] * int(missing.sum())
             runs_df[field] = column
     runs_df["setting"] = _setting_labels(runs_df)
@@ -135,9 +162,10 @@ def load(root: Path) -> Results:
     runs_df["setting_but_discount"] = runs_df[["env", *others]].map(str).agg("|".join, axis=1)
     runs_df["method_label"] = runs_df.apply(method_label, axis=1)
     metrics_df = pd.concat(metrics, ignore_index=True).drop_duplicates(
-        ["run_id", "env_step", "metric"])
+        ["run_id", "env_step", "metric"]
+    )
     metrics_df = metrics_df[metrics_df.run_id.isin(runs_df.run_id)].reset_index(drop=True)
-    return Results(runs_df, metrics_df, tuple(stores))
+    return Results(runs_df, metrics_df, tuple(stores), tuple(damaged))
 
 
 def metric_frame(res: Results, metric: str) -> pd.DataFrame:
@@ -145,10 +173,21 @@ def metric_frame(res: Results, metric: str) -> pd.DataFrame:
     setting, env, method_label, agent, expansion, model, particles, horizon, discount, seed,
     status; sorted by run and step."""
     m = res.metrics[res.metrics.metric == metric][["run_id", "env_step", "value"]]
-    keys = ["run_id", "setting", "env", "method_label", *METHOD_FIELDS, "discount", "seed",
-            "status"]
-    return m.merge(res.runs[keys], on="run_id").sort_values(["run_id", "env_step"]) \
+    keys = [
+        "run_id",
+        "setting",
+        "env",
+        "method_label",
+        *METHOD_FIELDS,
+        "discount",
+        "seed",
+        "status",
+    ]
+    return (
+        m.merge(res.runs[keys], on="run_id")
+        .sort_values(["run_id", "env_step"])
         .reset_index(drop=True)
+    )
 
 
 def scores(steps: np.ndarray, returns: np.ndarray, budget_end: float | None) -> dict:
@@ -170,15 +209,35 @@ def per_run(res: Results) -> pd.DataFrame:
     curves = metric_frame(res, "eval_return")
     if curves.empty:
         return pd.DataFrame(columns=["run_id", "setting", "final", "auc"])
-    budget = res.runs.set_index("run_id")["steps"].where(res.runs.set_index("run_id").status
-                                                         == "diverged")
-    summary = curves.groupby("run_id").apply(
-        lambda g: pd.Series(scores(g.env_step.to_numpy(float), g.value.to_numpy(float),
-                                   budget.get(g.name))),
-        include_groups=False).reset_index()
-    keys = ["run_id", "setting", "setting_but_discount", "env", "method_label", *METHOD_FIELDS,
-            "discount", "seed", "status", "wall_s", "compile_s", "device", "program_seeds",
-            "started_at"]
+    budget = res.runs.set_index("run_id")["steps"].where(
+        res.runs.set_index("run_id").status == "diverged"
+    )
+    summary = (
+        curves.groupby("run_id")
+        .apply(
+            lambda g: pd.Series(
+                scores(g.env_step.to_numpy(float), g.value.to_numpy(float), budget.get(g.name))
+            ),
+            include_groups=False,
+        )
+        .reset_index()
+    )
+    keys = [
+        "run_id",
+        "setting",
+        "setting_but_discount",
+        "env",
+        "method_label",
+        *METHOD_FIELDS,
+        "discount",
+        "seed",
+        "status",
+        "wall_s",
+        "compile_s",
+        "device",
+        "program_seeds",
+        "started_at",
+    ]
     return summary.merge(res.runs[keys], on="run_id")
 
 
@@ -188,8 +247,10 @@ def target_variance_frame(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataF
     metric rows; runs: rows with run_id, setting and status (`Results.runs`, `per_run`)."""
     tv = metrics[metrics.metric.str.match(TV_METRIC.pattern)]
     if tv.empty:
-        return pd.DataFrame(columns=["run_id", "env_step", "value", "kind", "h", "setting",
-                                     "status"])
+        return pd.DataFrame(
+            columns=["run_id", "env_step", "value", "kind", "h", "setting", "status"]
+        )
     parsed = tv.metric.str.extract(TV_METRIC.pattern)
     return tv.assign(kind=parsed[0], h=parsed[1].astype(int)).merge(
-        runs[["run_id", "setting", "status"]], on="run_id")
+        runs[["run_id", "setting", "status"]], on="run_id"
+    )

@@ -12,27 +12,31 @@ from __future__ import annotations
 import textwrap
 
 import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+from vebench.report import stats
+from vebench.report.data import EXPANSION_SHORT, METHOD_ROWS, ROW_LABEL, h0_sources
 
-from vebench.report import stats  # noqa: E402
-from vebench.report.data import (EXPANSION_SHORT, METHOD_ROWS, ROW_LABEL,  # noqa: E402
-                                 h0_sources)
-
-PANEL = (3.4, 2.5)   # inches per panel
+PANEL = (3.4, 2.5)  # inches per panel
 GRADIENT_METRICS = ("critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std")
-MODEL_METRICS = (("model_error", "one-step error (held out)"),
-                 ("model_error_h", "H-step error vs the oracle"))
-TV_PANELS = (("eval_return", "evaluation return"), ("wasserstein", "Wasserstein distance"),
-             ("target_mean", "target mean"), ("target_var", "target variance"))
+MODEL_METRICS = (
+    ("model_error", "one-step error (held out)"),
+    ("model_error_h", "H-step error vs the oracle"),
+)
+TV_PANELS = (
+    ("eval_return", "evaluation return"),
+    ("wasserstein", "Wasserstein distance"),
+    ("target_mean", "target mean"),
+    ("target_var", "target variance"),
+)
 
 
 def _grid(rows: int, cols: int, title: str):
-    fig, axes = plt.subplots(rows, cols, figsize=(PANEL[0] * cols, PANEL[1] * rows + 0.6),
-                             squeeze=False)
+    # A bare Figure (no pyplot): drawing needs no backend and sets no global state.
+    fig = Figure(figsize=(PANEL[0] * cols, PANEL[1] * rows + 0.6))
+    axes = fig.subplots(rows, cols, squeeze=False)
     fig.suptitle(textwrap.fill(title, width=int(cols * PANEL[0] * 13)), fontsize=9)
     return fig, axes
 
@@ -48,13 +52,21 @@ def _decorate(ax, title_lines: list[str], xlabel: str, ylabel: str | None = None
     if ax.lines:
         ax.legend(fontsize=5)
     else:
-        ax.text(0.5, 0.5, "no runs", ha="center", va="center", transform=ax.transAxes,
-                fontsize=8, color="grey")
+        ax.text(
+            0.5,
+            0.5,
+            "no runs",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+            fontsize=8,
+            color="grey",
+        )
 
 
 def _colours(horizons) -> dict[int, tuple]:
     horizons = sorted(set(int(h) for h in horizons))
-    cmap = plt.get_cmap("viridis")
+    cmap = matplotlib.colormaps["viridis"]
     span = max(len(horizons) - 1, 1)
     return {h: cmap(0.9 * i / span) for i, h in enumerate(horizons)}
 
@@ -68,16 +80,22 @@ def _series(ax, frame: pd.DataFrame, label: str, colour) -> None:
         mean, std = g.mean(), g.std(ddof=0)
         n = ok.run_id.nunique()
         ax.plot(mean.index, mean.to_numpy(), color=colour, label=f"{label} (n={n})", lw=1.5)
-        ax.fill_between(mean.index, (mean - std).to_numpy(), (mean + std).to_numpy(),
-                        color=colour, alpha=0.2, lw=0)
+        ax.fill_between(
+            mean.index,
+            (mean - std).to_numpy(),
+            (mean + std).to_numpy(),
+            color=colour,
+            alpha=0.2,
+            lw=0,
+        )
     for _, run in frame[frame.status == "diverged"].groupby("run_id"):
-        ax.plot(run.env_step, run.value, color=colour, ls="--", lw=0.8,
-                label=f"{label} diverged")
+        ax.plot(run.env_step, run.value, color=colour, ls="--", lw=0.8, label=f"{label} diverged")
         ax.plot(run.env_step.iloc[-1], run.value.iloc[-1], "x", color=colour)
 
 
-def _method_frames(frame: pd.DataFrame, setting: str | None, agent: str, exp: str, model: str,
-                   particles: int) -> dict[int, pd.DataFrame]:
+def _method_frames(
+    frame: pd.DataFrame, setting: str | None, agent: str, exp: str, model: str, particles: int
+) -> dict[int, pd.DataFrame]:
     """H -> the rows of that method (in `setting`; None: all of `frame`), the H = 0 point from
     `data.h0_sources`."""
     c = frame[(frame.agent == agent) & (frame.particles == particles)]
@@ -97,15 +115,22 @@ def _rows(curves: pd.DataFrame, agent: str, many_particles: bool) -> list[tuple[
     """(expansion, model, particles) rows present for `agent`, in the paper's order."""
     c = curves[(curves.agent == agent) & (curves.expansion != "none")]
     c = c[c.particles > 1] if many_particles else c[c.particles == 1]
-    present = set(zip(c.expansion, c.model, c.particles))
-    return [(e, m, p) for e, m, _ in METHOD_ROWS for p in sorted({p for *_, p in present})
-            if (e, m, p) in present]
+    present = set(zip(c.expansion, c.model, c.particles, strict=True))
+    return [
+        (e, m, p)
+        for e, m, _ in METHOD_ROWS
+        for p in sorted({p for *_, p in present})
+        if (e, m, p) in present
+    ]
 
 
 def _settings_with_rows(frame: pd.DataFrame, agent: str, many_particles: bool) -> list[str]:
     """The settings in which `agent` has a method row (more than its plain H = 0 run)."""
-    return sorted(setting for setting, g in frame[frame.agent == agent].groupby("setting")
-                  if _rows(g, agent, many_particles))
+    return sorted(
+        setting
+        for setting, g in frame[frame.agent == agent].groupby("setting")
+        if _rows(g, agent, many_particles)
+    )
 
 
 def learning_curves(curves: pd.DataFrame, agent: str, many_particles: bool = False):
@@ -118,25 +143,38 @@ def learning_curves(curves: pd.DataFrame, agent: str, many_particles: bool = Fal
     settings = _settings_with_rows(curves, agent, many_particles)
     colours = _colours(curves.horizon)
     kind = "particles" if many_particles else "one particle"
-    fig, axes = _grid(len(rows), len(settings), f"{agent.upper()} learning curves ({kind}): "
-                      "mean and std over seeds")
+    fig, axes = _grid(
+        len(rows),
+        len(settings),
+        f"{agent.upper()} learning curves ({kind}): mean and std over seeds",
+    )
     for i, (exp, model, p) in enumerate(rows):
         for j, setting in enumerate(settings):
             ax = axes[i, j]
             for h, frame in _method_frames(curves, setting, agent, exp, model, p).items():
                 _series(ax, frame, f"H={h}", colours[h])
-            _decorate(ax, [f"{agent.upper()} {ROW_LABEL[(exp, model)]}"
-                           + (f" P={p}" if p > 1 else ""), setting], "environment steps", "return")
+            _decorate(
+                ax,
+                [
+                    f"{agent.upper()} {ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else ""),
+                    setting,
+                ],
+                "environment steps",
+                "return",
+            )
     fig.tight_layout()
     return fig
 
 
-def _horizon_estimates(summary: pd.DataFrame, setting: str | None, agent: str, exp: str,
-                       model: str, p: int, score: str) -> pd.DataFrame:
+def _horizon_estimates(
+    summary: pd.DataFrame, setting: str | None, agent: str, exp: str, model: str, p: int, score: str
+) -> pd.DataFrame:
     """Per H of a method: the IQM of `score` over seeds with its interval (`_method_frames`)."""
     frames = _method_frames(summary, setting, agent, exp, model, p)
-    rows = [{"horizon": h, "estimate": stats.iqm_ci(f[score].to_numpy(float))}
-            for h, f in frames.items()]
+    rows = [
+        {"horizon": h, "estimate": stats.iqm_ci(f[score].to_numpy(float))}
+        for h, f in frames.items()
+    ]
     return pd.DataFrame(rows)
 
 
@@ -155,13 +193,18 @@ def horizon_summary(summary: pd.DataFrame, agent: str):
     rows = _rows(s, agent, False) + _rows(s, agent, True)
     if not rows:
         return None
-    settings = sorted(set(_settings_with_rows(s, agent, False))
-                      | set(_settings_with_rows(s, agent, True)))
-    fig, axes = _grid(2, len(settings), f"{agent.upper()}: return against horizon "
-                      "(IQM, 95% bootstrap CI over seeds)")
-    cmap = plt.get_cmap("tab10")
-    for i, (score, name) in enumerate((("final", "final return"),
-                                       ("auc", "mean return over training"))):
+    settings = sorted(
+        set(_settings_with_rows(s, agent, False)) | set(_settings_with_rows(s, agent, True))
+    )
+    fig, axes = _grid(
+        2,
+        len(settings),
+        f"{agent.upper()}: return against horizon (IQM, 95% bootstrap CI over seeds)",
+    )
+    cmap = matplotlib.colormaps["tab10"]
+    for i, (score, name) in enumerate(
+        (("final", "final return"), ("auc", "mean return over training"))
+    ):
         for j, setting in enumerate(settings):
             ax = axes[i, j]
             for k, (exp, model, p) in enumerate(rows):
@@ -179,25 +222,34 @@ def oracle_vs_learned(summary: pd.DataFrame):
     """IQM final return of the oracle minus the learned model at equal H, with its 95% bootstrap
     interval, for CE and AE of each agent; one column per setting."""
     lines = []
-    for (setting, agent, exp, p), g in summary[summary.expansion.isin(["critic", "actor"])
-                                               ].groupby(["setting", "agent", "expansion",
-                                                          "particles"]):
+    for (setting, agent, exp, p), g in summary[summary.expansion.isin(["critic", "actor"])].groupby(
+        ["setting", "agent", "expansion", "particles"]
+    ):
         for h, gh in g.groupby("horizon"):
             o, l_ = gh[gh.model == "oracle"].final, gh[gh.model == "learned"].final
             if len(o) and len(l_):
                 line = f"{agent.upper()} {EXPANSION_SHORT[exp]}" + (f" P={p}" if p > 1 else "")
-                lines.append({"setting": setting, "line": line, "horizon": h,
-                              "estimate": stats.iqm_difference(o, l_)})
+                lines.append(
+                    {
+                        "setting": setting,
+                        "line": line,
+                        "horizon": h,
+                        "estimate": stats.iqm_difference(o, l_),
+                    }
+                )
     if not lines:
         return None
     df = pd.DataFrame(lines)
     settings = sorted(df.setting.unique())
-    fig, axes = _grid(1, len(settings), "oracle minus learned model, final return at equal H "
-                      "(IQM difference, 95% bootstrap CI)")
+    fig, axes = _grid(
+        1,
+        len(settings),
+        "oracle minus learned model, final return at equal H (IQM difference, 95% bootstrap CI)",
+    )
     for j, setting in enumerate(settings):
         ax = axes[0, j]
         for k, (line, g) in enumerate(df[df.setting == setting].groupby("line")):
-            _errorbar(ax, g.horizon, g.estimate, line, color=plt.get_cmap("tab10")(k % 10))
+            _errorbar(ax, g.horizon, g.estimate, line, color=matplotlib.colormaps["tab10"](k % 10))
         _decorate(ax, [setting], "horizon H", "oracle - learned")
         ax.axhline(0.0, color="grey", lw=0.8)
     fig.tight_layout()
@@ -215,14 +267,20 @@ def divergence_rates(runs: pd.DataFrame):
     fig, axes = _grid(1, len(settings), "runs that diverged (and stopped), by horizon")
     for j, setting in enumerate(settings):
         ax = axes[0, j]
-        lines = trained[trained.setting == setting].groupby(["agent", "expansion", "model",
-                                                             "particles"])
+        lines = trained[trained.setting == setting].groupby(
+            ["agent", "expansion", "model", "particles"]
+        )
         for k, ((agent, exp, model, p), g) in enumerate(lines):
             rate = g.groupby("horizon").status.agg(lambda s: (s == "diverged").mean())
             n = g.groupby("horizon").size()
             label = f"{agent.upper()} {ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else "")
-            ax.plot(rate.index, rate.to_numpy(), marker="o", label=f"{label} (n={n.max()})",
-                    color=plt.get_cmap("tab10")(k % 10))
+            ax.plot(
+                rate.index,
+                rate.to_numpy(),
+                marker="o",
+                label=f"{label} (n={n.max()})",
+                color=matplotlib.colormaps["tab10"](k % 10),
+            )
         _decorate(ax, [setting], "horizon H", "share diverged")
         ax.set_ylim(-0.05, 1.05)
     fig.tight_layout()
@@ -238,15 +296,22 @@ def gradients(frames: dict[str, pd.DataFrame], setting: str, agent: str):
     if not rows:
         return None
     colours = _colours(base.horizon)
-    fig, axes = _grid(len(GRADIENT_METRICS), len(rows), f"{agent.upper()} gradient statistics "
-                      f"on {setting}: mean and std over seeds")
+    fig, axes = _grid(
+        len(GRADIENT_METRICS),
+        len(rows),
+        f"{agent.upper()} gradient statistics on {setting}: mean and std over seeds",
+    )
     for i, metric in enumerate(GRADIENT_METRICS):
         for j, (exp, model, p) in enumerate(rows):
             ax = axes[i, j]
             for h, frame in _method_frames(frames[metric], setting, agent, exp, model, p).items():
                 _series(ax, frame, f"H={h}", colours[h])
-            _decorate(ax, [f"{ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else "")],
-                      "environment steps", metric.replace("_", " "))
+            _decorate(
+                ax,
+                [f"{ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else "")],
+                "environment steps",
+                metric.replace("_", " "),
+            )
     fig.tight_layout()
     return fig
 
@@ -257,25 +322,48 @@ def model_errors(frames: dict[str, pd.DataFrame]):
     method, one line per H. frames: metric name -> `data.metric_frame` of that metric."""
     base = frames["model_error"]
     base = base[(base.model == "learned") & base.value.notna()]
-    columns = sorted({(s, a, e, p) for s, a, e, p in zip(base.setting, base.agent, base.expansion,
-                                                         base.particles)})
+    columns = sorted(
+        {
+            (s, a, e, p)
+            for s, a, e, p in zip(
+                base.setting, base.agent, base.expansion, base.particles, strict=True
+            )
+        }
+    )
     if not columns:
         return None
     colours = _colours(base.horizon)
-    fig, axes = _grid(len(MODEL_METRICS), len(columns), "learned model error along training "
-                      "(mean squared error of the next observation; mean and std over seeds)")
+    fig, axes = _grid(
+        len(MODEL_METRICS),
+        len(columns),
+        "learned model error along training "
+        "(mean squared error of the next observation; mean and std over seeds)",
+    )
     for i, (metric, name) in enumerate(MODEL_METRICS):
         f = frames[metric]
         for j, (setting, agent, exp, p) in enumerate(columns):
             ax = axes[i, j]
-            g = f[(f.setting == setting) & (f.agent == agent) & (f.expansion == exp)
-                  & (f.model == "learned") & (f.particles == p) & f.value.notna()]
+            g = f[
+                (f.setting == setting)
+                & (f.agent == agent)
+                & (f.expansion == exp)
+                & (f.model == "learned")
+                & (f.particles == p)
+                & f.value.notna()
+            ]
             for h, frame in g.groupby("horizon"):
                 _series(ax, frame, f"H={h}", colours[h])
             if ax.lines:
                 ax.set_yscale("log")
-            _decorate(ax, [f"{agent.upper()} {ROW_LABEL[(exp, 'learned')]}"
-                           + (f" P={p}" if p > 1 else ""), setting], "environment steps", name)
+            _decorate(
+                ax,
+                [
+                    f"{agent.upper()} {ROW_LABEL[(exp, 'learned')]}" + (f" P={p}" if p > 1 else ""),
+                    setting,
+                ],
+                "environment steps",
+                name,
+            )
     fig.tight_layout()
     return fig
 
@@ -289,8 +377,11 @@ def target_variance(tv: pd.DataFrame, returns: pd.DataFrame):
         return None
     settings = sorted(tv.setting.unique())
     colours = _colours(tv.h)
-    fig, axes = _grid(len(settings), len(TV_PANELS), "target variance along SAC training "
-                      "(oracle rollouts; mean and std over seeds)")
+    fig, axes = _grid(
+        len(settings),
+        len(TV_PANELS),
+        "target variance along SAC training (oracle rollouts; mean and std over seeds)",
+    )
     for i, setting in enumerate(settings):
         for j, (kind, name) in enumerate(TV_PANELS):
             ax = axes[i, j]
@@ -312,26 +403,36 @@ def discount_ablation(summary: pd.DataFrame):
     """Final return (IQM, 95% CI) against H, one line per discount, one panel per setting and
     method, for settings that were run at several discounts."""
     panels = []
-    for key, g in summary.groupby("setting_but_discount"):
+    for _, g in summary.groupby("setting_but_discount"):
         if g.discount.nunique() < 2:
             continue
         for agent in sorted(g.agent.unique()):
             panels += [(g, agent, exp, model, p) for exp, model, p in _rows(g, agent, False)]
     if not panels:
         return None
-    fig, axes = _grid(1, len(panels), "discount ablation: final return against H "
-                      "(IQM, 95% bootstrap CI)")
+    fig, axes = _grid(
+        1, len(panels), "discount ablation: final return against H (IQM, 95% bootstrap CI)"
+    )
     for j, (g, agent, exp, model, p) in enumerate(panels):
         ax = axes[0, j]
         discounts = sorted(g.discount.unique())
-        cmap = plt.get_cmap("plasma")
+        cmap = matplotlib.colormaps["plasma"]
         for k, d in enumerate(discounts):
             gd = g[g.discount == d]
             est = _horizon_estimates(gd, None, agent, exp, model, p, "final")
             if not est.empty:
-                _errorbar(ax, est.horizon, est.estimate, f"discount={d}",
-                          color=cmap(0.85 * k / max(len(discounts) - 1, 1)))
-        _decorate(ax, [f"{agent.upper()} {ROW_LABEL[(exp, model)]}", g.env.iloc[0]], "horizon H",
-                  "final return")
+                _errorbar(
+                    ax,
+                    est.horizon,
+                    est.estimate,
+                    f"discount={d}",
+                    color=cmap(0.85 * k / max(len(discounts) - 1, 1)),
+                )
+        _decorate(
+            ax,
+            [f"{agent.upper()} {ROW_LABEL[(exp, model)]}", g.env.iloc[0]],
+            "horizon H",
+            "final return",
+        )
     fig.tight_layout()
     return fig

@@ -18,6 +18,5 @@ def markdown_table(df: pd.DataFrame) -> str:
     cols = list(shown.columns)
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for row in shown.astype(str).itertuples(index=False):
-        lines.append("| " + " | ".join(v.replace("|", "/").replace("\n", " ") for v in row)
-                     + " |")
+        lines.append("| " + " | ".join(v.replace("|", "/").replace("\n", " ") for v in row) + " |")
     return "\n".join(lines)

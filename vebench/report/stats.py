@@ -13,7 +13,7 @@ interval (NaN), and the callers report "not enough data".
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from scipy import stats
@@ -25,12 +25,31 @@ SEED = 0  # the bootstrap's own randomness is fixed: a report is a function of i
 
 @dataclasses.dataclass(frozen=True)
 class Estimate:
-    """A point estimate with its confidence interval and the smallest sample size behind it."""
+    """A point estimate with its confidence interval and the smallest sample size behind it;
+    `se` and `df` where the interval is a t interval (`contrast`), NaN otherwise."""
 
     value: float
     lo: float
     hi: float
     n: int
+    se: float = float("nan")
+    df: float = float("nan")
+
+    def p_above(self, threshold: float) -> float:
+        """One-sided p-value of H0: true value <= threshold (small: the value is above it)."""
+        if not (np.isfinite(self.se) and np.isfinite(self.df)):
+            return float("nan")
+        if self.se == 0:
+            return 0.0 if self.value > threshold else 1.0
+        return float(stats.t.sf((self.value - threshold) / self.se, self.df))
+
+    def p_below(self, threshold: float) -> float:
+        """One-sided p-value of H0: true value >= threshold (small: the value is below it)."""
+        if not (np.isfinite(self.se) and np.isfinite(self.df)):
+            return float("nan")
+        if self.se == 0:
+            return 0.0 if self.value < threshold else 1.0
+        return float(stats.t.cdf((self.value - threshold) / self.se, self.df))
 
     @property
     def has_interval(self) -> bool:
@@ -60,12 +79,18 @@ def bootstrap(samples: Sequence[np.ndarray], statistic: Callable[..., np.ndarray
     value = float(statistic(*samples))
     if n < 2:
         return Estimate(value, float("nan"), float("nan"), n)
-    if all(np.ptp(s) == 0 for s in samples):   # no spread: the bootstrap distribution is a point
+    if all(np.ptp(s) == 0 for s in samples):  # no spread: the bootstrap distribution is a point
         return Estimate(value, value, value, n)
-    result = stats.bootstrap(tuple(samples), lambda *xs, axis=-1: statistic(*xs),
-                             n_resamples=RESAMPLES, vectorized=True,
-                             axis=-1, confidence_level=CONFIDENCE,
-                             method="percentile", rng=np.random.default_rng(SEED))
+    result = stats.bootstrap(
+        tuple(samples),
+        lambda *xs, axis=-1: statistic(*xs),
+        n_resamples=RESAMPLES,
+        vectorized=True,
+        axis=-1,
+        confidence_level=CONFIDENCE,
+        method="percentile",
+        rng=np.random.default_rng(SEED),
+    )
     ci = result.confidence_interval
     return Estimate(value, float(ci.low), float(ci.high), n)
 
@@ -78,6 +103,65 @@ def iqm_ci(x: np.ndarray) -> Estimate:
 def iqm_difference(a: np.ndarray, b: np.ndarray) -> Estimate:
     """IQM(a) - IQM(b), a and b independent samples (different configurations)."""
     return bootstrap([a, b], lambda x, y: iqm(x) - iqm(y))
+
+
+TRIM = 0.25  # the IQM trims 25% at each end
+
+
+def trimmed_mean_se(x: np.ndarray) -> tuple[float, float, float]:
+    """(25%-trimmed mean, its standard error, degrees of freedom) of one sample, as in Yuen's
+    (1974) test: se^2 = (n - 1) s_w^2 / (h (h - 1)) with s_w^2 the variance of the sample
+    winsorized at the trimmed ends, g = floor(0.25 n) values trimmed per end, h = n - 2g, and
+    df = h - 1. With n < 4 nothing is trimmed: the mean, its standard error, df n - 1."""
+    x = np.sort(np.asarray(x, float))
+    n = len(x)
+    g = int(np.floor(TRIM * n))
+    h = n - 2 * g
+    winsorized = np.clip(x, x[g], x[n - 1 - g])
+    se = float(np.sqrt((n - 1) * np.var(winsorized, ddof=1) / (h * (h - 1)))) if h > 1 else 0.0
+    return float(iqm(x)), se, float(h - 1)
+
+
+def contrast(samples: Sequence[np.ndarray], weights: Sequence[float]) -> Estimate:
+    """sum_k w_k IQM(sample_k) over independent samples, with a 95% Yuen-Welch t interval: the
+    trimmed means' standard errors combined as sqrt(sum w_k^2 se_k^2), degrees of freedom by
+    Welch-Satterthwaite. For two samples and weights (1, -1) this is Yuen's (1974) interval for
+    a difference of trimmed means (scipy.stats.ttest_ind(trim=0.25, equal_var=False)). NaNs
+    are dropped; with fewer than two values in a sample there is no interval."""
+    samples = [np.asarray(s, float)[np.isfinite(np.asarray(s, float))] for s in samples]
+    n = min((len(s) for s in samples), default=0)
+    if n == 0:
+        return Estimate(float("nan"), float("nan"), float("nan"), 0)
+    parts = [
+        trimmed_mean_se(s) if len(s) > 1 else (float(s.mean()), np.nan, np.nan) for s in samples
+    ]
+    value = float(sum(w * m for w, (m, _, _) in zip(weights, parts, strict=True)))
+    if n < 2:
+        return Estimate(value, float("nan"), float("nan"), n)
+    terms = np.array([(w * se) ** 2 for w, (_, se, _) in zip(weights, parts, strict=True)])
+    dfs = np.array([df for _, _, df in parts])
+    var = float(terms.sum())
+    if var == 0:
+        return Estimate(value, value, value, n, 0.0, float(dfs.min()))
+    used = terms > 0
+    df = var**2 / float(np.sum(terms[used] ** 2 / dfs[used]))
+    half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, df)) * np.sqrt(var)
+    return Estimate(value, value - half, value + half, n, float(np.sqrt(var)), df)
+
+
+def holm(p_values: Sequence[float], alpha: float) -> list[bool]:
+    """Holm's (1979) step-down procedure: which hypotheses are rejected with the family-wise
+    error rate at most `alpha`. NaN p-values are never rejected and do not count."""
+    p = np.asarray(p_values, float)
+    valid = np.flatnonzero(np.isfinite(p))
+    order = valid[np.argsort(p[valid])]
+    rejected = np.zeros(len(p), bool)
+    m = len(order)
+    for rank, i in enumerate(order):
+        if p[i] > alpha / (m - rank):
+            break
+        rejected[i] = True
+    return rejected.tolist()
 
 
 def area_under_curve(steps: np.ndarray, values: np.ndarray) -> float:

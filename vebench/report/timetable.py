@@ -18,11 +18,18 @@ from vebench.report.data import EXPANSION_SHORT
 from vebench.report.markdown import markdown_table
 
 # The paper's rows: its table reports SAC with oracle dynamics (and model-free Retrace).
-PAPER_METHOD = {("sac", "critic", "oracle"): "SAC-CE", ("sac", "actor", "oracle"): "SAC-AE",
-                ("sac", "none", "none"): "SAC-CE",   # H = 0: the paper's rows share one plain SAC
-                ("sac", "retrace", "none"): "Retrace"}
-PAPER_ENV = {"inverted_pendulum": "InvertedPendulum", "hopper": "Hopper+Walker2d",
-             "walker2d": "Hopper+Walker2d", "halfcheetah": "HalfCheetah"}
+PAPER_METHOD = {
+    ("sac", "critic", "oracle"): "SAC-CE",
+    ("sac", "actor", "oracle"): "SAC-AE",
+    ("sac", "none", "none"): "SAC-CE",  # H = 0: the paper's rows share one plain SAC
+    ("sac", "retrace", "none"): "Retrace",
+}
+PAPER_ENV = {
+    "inverted_pendulum": "InvertedPendulum",
+    "hopper": "Hopper+Walker2d",
+    "walker2d": "Hopper+Walker2d",
+    "halfcheetah": "HalfCheetah",
+}
 
 
 def human(seconds: float) -> str:
@@ -62,14 +69,22 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
     s = summary.assign(train_s=summary.wall_s - summary.compile_s.fillna(0.0))
     config = ["setting", "env", "agent", "expansion", "model", "particles", "horizon"]
     programs = s.drop_duplicates(config + ["started_at", "program_seeds"])
-    cells = programs.groupby(config).agg(
-        seconds=("train_s", "median"), programs=("train_s", "size"),
-        seeds_per_program=("program_seeds", lambda p: int(np.median([len(x.split(","))
-                                                                   for x in p]))),
-        device=("device", lambda d: ",".join(sorted(set(d))))).reset_index()
+    cells = (
+        programs.groupby(config)
+        .agg(
+            seconds=("train_s", "median"),
+            programs=("train_s", "size"),
+            seeds_per_program=(
+                "program_seeds",
+                lambda p: int(np.median([len(x.split(",")) for x in p])),
+            ),
+            device=("device", lambda d: ",".join(sorted(set(d)))),
+        )
+        .reset_index()
+    )
     group = ["setting", "agent", "particles"]
     plain = cells[cells.expansion == "none"].set_index(group).seconds
-    methods: dict[tuple, set] = {}   # (setting, agent, P) -> the expanded methods run there
+    methods: dict[tuple, set] = {}  # (setting, agent, P) -> the expanded methods run there
     for r in cells[cells.expansion != "none"].itertuples():
         methods.setdefault((r.setting, r.agent, r.particles), set()).add((r.expansion, r.model))
     rows = []
@@ -78,12 +93,21 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
         h0 = plain.get(key, np.nan)
         # The plain H = 0 run is the H = 0 cell of every method row beside it (its own row
         # when there is none).
-        targets = [(c.expansion, c.model)] if c.expansion != "none" else \
-            sorted(methods.get(key, {("none", "none")}))
+        targets = (
+            [(c.expansion, c.model)]
+            if c.expansion != "none"
+            else sorted(methods.get(key, {("none", "none")}))
+        )
         for exp, model in targets:
-            rows.append({**c.to_dict(), "expansion": exp, "model": model,
-                         "method": _row_name(c.agent, exp, model, c.particles),
-                         "ratio_h0": c.seconds / h0 if np.isfinite(h0) else np.nan})
+            rows.append(
+                {
+                    **c.to_dict(),
+                    "expansion": exp,
+                    "model": model,
+                    "method": _row_name(c.agent, exp, model, c.particles),
+                    "ratio_h0": c.seconds / h0 if np.isfinite(h0) else np.nan,
+                }
+            )
     if not rows:
         return pd.DataFrame(columns=config + ["method", "seconds", "ratio_h0"])
     return pd.DataFrame(rows).sort_values(["setting", "method", "horizon"]).reset_index(drop=True)
@@ -93,20 +117,35 @@ def with_paper(table: pd.DataFrame) -> pd.DataFrame:
     """`measured` rows plus paper_minutes and paper_ratio_h0 where the paper has the cell."""
     paper = paper_times()
     h0 = paper[paper.horizon == 0].set_index(["env_group", "method"]).minutes
-    paper = paper.assign(paper_ratio_h0=[m / h0[(g, k)] for g, k, m in
-                                         zip(paper.env_group, paper.method, paper.minutes)])
-    keys = pd.DataFrame({"env_group": table.env.map(PAPER_ENV),
-                         "paper_method": [PAPER_METHOD.get((a, e, m)) if p == 1 else None
-                                          for a, e, m, p in zip(table.agent, table.expansion,
-                                                                table.model, table.particles)]})
+    paper = paper.assign(
+        paper_ratio_h0=[
+            m / h0[(g, k)]
+            for g, k, m in zip(paper.env_group, paper.method, paper.minutes, strict=True)
+        ]
+    )
+    keys = pd.DataFrame(
+        {
+            "env_group": table.env.map(PAPER_ENV),
+            "paper_method": [
+                PAPER_METHOD.get((a, e, m)) if p == 1 else None
+                for a, e, m, p in zip(
+                    table.agent, table.expansion, table.model, table.particles, strict=True
+                )
+            ],
+        }
+    )
     merged = pd.concat([table, keys], axis=1).merge(
         paper.rename(columns={"method": "paper_method", "minutes": "paper_minutes"}),
-        on=["env_group", "paper_method", "horizon"], how="left")
+        on=["env_group", "paper_method", "horizon"],
+        how="left",
+    )
     return merged.drop(columns=["env_group"])
 
 
-NOTE = ("times: training wall time per program, compilation excluded; (xr): ratio to the plain "
-        "agent at H=0 in the same setting")
+NOTE = (
+    "times: training wall time per program, compilation excluded; (xr): ratio to the plain "
+    "agent at H=0 in the same setting"
+)
 PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
 
 
@@ -123,8 +162,11 @@ def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
                 row[f"H={h}"] = ""
                 continue
             c = c.iloc[0]
-            text = f"{human(c.seconds)} (x{c.ratio_h0:.1f})" if np.isfinite(c.ratio_h0) \
+            text = (
+                f"{human(c.seconds)} (x{c.ratio_h0:.1f})"
+                if np.isfinite(c.ratio_h0)
                 else human(c.seconds)
+            )
             if compare_paper and np.isfinite(c.get("paper_minutes", np.nan)):
                 text += f" / paper {human(60 * c.paper_minutes)} (x{c.paper_ratio_h0:.1f})"
             row[f"H={h}"] = text
@@ -138,5 +180,9 @@ def markdown(table: pd.DataFrame, compare_paper: bool) -> str:
     """`wide` as a Markdown table, with a note on what the cells are."""
     if table.empty:
         return "no timed runs in the results"
-    return markdown_table(wide(table, compare_paper)) + "\n" + NOTE + \
-        (PAPER_NOTE if compare_paper else "")
+    return (
+        markdown_table(wide(table, compare_paper))
+        + "\n"
+        + NOTE
+        + (PAPER_NOTE if compare_paper else "")
+    )

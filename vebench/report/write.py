@@ -15,7 +15,6 @@ import html
 import io
 from pathlib import Path
 
-import matplotlib.pyplot as plt
 import pandas as pd
 
 from vebench import results
@@ -25,9 +24,9 @@ from vebench.report.markdown import markdown_table
 
 @dataclasses.dataclass
 class Report:
-    figures: dict[str, tuple[object, str]]          # name -> (Figure, caption)
-    tables: dict[str, tuple[pd.DataFrame, str]]     # name -> (table as written to CSV, caption)
-    missing: list[str]                              # what could not be drawn, and why
+    figures: dict[str, tuple[object, str]]  # name -> (Figure, caption)
+    tables: dict[str, tuple[pd.DataFrame, str]]  # name -> (table as written to CSV, caption)
+    missing: list[str]  # what could not be drawn, and why
     source: str
 
 
@@ -38,13 +37,21 @@ def summary_table(per_run: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
     for key, g in runs.groupby(config):
         scored = per_run[per_run.run_id.isin(g.run_id)]
         final, auc = (stats.iqm_ci(scored[c].to_numpy(float)) for c in ("final", "auc"))
-        rows.append({**dict(zip(config, key)), "runs": len(g),
-                     "diverged": int((g.status == "diverged").sum()),
-                     "failed": int((g.status == "failed").sum()),
-                     "seeds": ",".join(map(str, sorted(g.seed))),
-                     "final_iqm": final.value, "final_ci_low": final.lo,
-                     "final_ci_high": final.hi, "auc_iqm": auc.value, "auc_ci_low": auc.lo,
-                     "auc_ci_high": auc.hi})
+        rows.append(
+            {
+                **dict(zip(config, key, strict=True)),
+                "runs": len(g),
+                "diverged": int((g.status == "diverged").sum()),
+                "failed": int((g.status == "failed").sum()),
+                "seeds": ",".join(map(str, sorted(g.seed))),
+                "final_iqm": final.value,
+                "final_ci_low": final.lo,
+                "final_ci_high": final.hi,
+                "auc_iqm": auc.value,
+                "auc_ci_low": auc.lo,
+                "auc_ci_high": auc.hi,
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -54,10 +61,16 @@ def provenance_table(runs: pd.DataFrame) -> pd.DataFrame:
     keys = ["store", "suite", "scale", "git_commit", "versions", "device"]
     rows = []
     for key, g in runs.fillna({"suite": "", "scale": ""}).groupby(keys):
-        rows.append({**dict(zip(keys, key)), "runs": len(g),
-                     "seeds": ",".join(map(str, sorted(set(g.seed)))),
-                     "status": ", ".join(f"{n} {s}" for s, n in g.status.value_counts().items()),
-                     "first_started": g.started_at.min(), "last_finished": g.finished_at.max()})
+        rows.append(
+            {
+                **dict(zip(keys, key, strict=True)),
+                "runs": len(g),
+                "seeds": ",".join(map(str, sorted(set(g.seed)))),
+                "status": ", ".join(f"{n} {s}" for s, n in g.status.value_counts().items()),
+                "first_started": g.started_at.min(),
+                "last_finished": g.finished_at.max(),
+            }
+        )
     return pd.DataFrame(rows)
 
 
@@ -65,7 +78,7 @@ def provenance_table(runs: pd.DataFrame) -> pd.DataFrame:
 MISSING_BECAUSE = {
     "horizon": "no method run at a horizon H > 0",
     "oracle_vs_learned": "no configuration run with both the oracle and the learned model at "
-                         "equal H",
+    "equal H",
     "gradients": "no gradient statistics recorded",
     "model_error": "no run with the learned model (suites model-accuracy, diminishing-horizon)",
     "target_variance": "no target-variance results (tv_* metrics; suite target-variance)",
@@ -76,10 +89,11 @@ MISSING_BECAUSE = {
 
 def build(res: data.Results, source: str) -> Report:
     """Every figure and table of the report of `res` (nothing is written)."""
-    rep = Report({}, {}, [], source)
+    rep = Report({}, {}, list(res.damaged), source)
     if res.empty:
-        rep.missing.append(f"{source} holds no runs: run `vebench run SUITE --scale SCALE --out "
-                           f"{source}` first")
+        rep.missing.append(
+            f"{source} holds no runs: run `vebench run SUITE --scale SCALE --out {source}` first"
+        )
         return rep
     reasons = MISSING_BECAUSE
     per_run = data.per_run(res)
@@ -92,20 +106,40 @@ def build(res: data.Results, source: str) -> Report:
             rep.figures[name] = (fig, caption)
 
     for agent in sorted(res.runs.agent.unique()):
-        add(f"learning_curves_{agent}", figures.learning_curves(curves, agent),
-            f"{agent.upper()} learning curves by method and horizon", reasons["horizon"])
+        add(
+            f"learning_curves_{agent}",
+            figures.learning_curves(curves, agent),
+            f"{agent.upper()} learning curves by method and horizon",
+            reasons["horizon"],
+        )
         if (res.runs[res.runs.agent == agent].particles > 1).any():
-            add(f"learning_curves_{agent}_particles",
+            add(
+                f"learning_curves_{agent}_particles",
                 figures.learning_curves(curves, agent, many_particles=True),
-                f"{agent.upper()} learning curves with P > 1 particles", reasons["horizon"])
-        add(f"horizon_{agent}", figures.horizon_summary(per_run, agent),
+                f"{agent.upper()} learning curves with P > 1 particles",
+                reasons["horizon"],
+            )
+        add(
+            f"horizon_{agent}",
+            figures.horizon_summary(per_run, agent),
             f"{agent.upper()}: final return and mean return over training against H "
-            "(IQM, 95% bootstrap CI)", reasons["horizon"])
-    add("divergence", figures.divergence_rates(res.runs), "share of runs per configuration "
+            "(IQM, 95% bootstrap CI)",
+            reasons["horizon"],
+        )
+    add(
+        "divergence",
+        figures.divergence_rates(res.runs),
+        "share of runs per configuration "
         "that diverged and stopped, against H (scored by the diverged-run rule: the return of "
-        "the policy each stopped with, held to the end of the budget)", reasons["divergence"])
-    add("oracle_vs_learned", figures.oracle_vs_learned(per_run),
-        "oracle minus learned model at equal H", reasons["oracle_vs_learned"])
+        "the policy each stopped with, held to the end of the budget)",
+        reasons["divergence"],
+    )
+    add(
+        "oracle_vs_learned",
+        figures.oracle_vs_learned(per_run),
+        "oracle minus learned model at equal H",
+        reasons["oracle_vs_learned"],
+    )
     grads = {m: data.metric_frame(res, m) for m in figures.GRADIENT_METRICS}
     drawn = False
     for setting in sorted(res.runs.setting.unique()):
@@ -115,44 +149,68 @@ def build(res: data.Results, source: str) -> Report:
                 drawn = True
                 safe = "".join(ch if ch.isalnum() else "_" for ch in setting).strip("_")
                 rep.figures[f"gradients_{agent}_{safe}"] = (
-                    fig, f"{agent.upper()} critic and actor gradient statistics on {setting}")
+                    fig,
+                    f"{agent.upper()} critic and actor gradient statistics on {setting}",
+                )
     if not drawn:
         rep.missing.append(f"gradients: {reasons['gradients']}")
     errors = {m: data.metric_frame(res, m) for m, _ in figures.MODEL_METRICS}
-    add("model_error", figures.model_errors(errors), "how wrong the learned model is: one-step "
-        "and H-step prediction error along training, by H", reasons["model_error"])
+    add(
+        "model_error",
+        figures.model_errors(errors),
+        "how wrong the learned model is: one-step and H-step prediction error along training, by H",
+        reasons["model_error"],
+    )
     tv = data.target_variance_frame(res.metrics, res.runs)
-    add("target_variance", figures.target_variance(tv, curves),
+    add(
+        "target_variance",
+        figures.target_variance(tv, curves),
         "targets along training: return, Wasserstein distance to Monte-Carlo returns, target "
-        "mean and variance by H", reasons["target_variance"])
-    add("discount_ablation", figures.discount_ablation(per_run),
-        "discount ablation: final return against H by discount", reasons["discount_ablation"])
+        "mean and variance by H",
+        reasons["target_variance"],
+    )
+    add(
+        "discount_ablation",
+        figures.discount_ablation(per_run),
+        "discount ablation: final return against H by discount",
+        reasons["discount_ablation"],
+    )
 
     cells = claims.all_cells(per_run, res.metrics)
-    rep.tables["claims"] = (claims.table(cells), "the paper's conclusions, tested on these "
-                            "results, on the final return and on the mean return over training "
-                            f"(margin {claims.MARGIN:.0%} of the setting's return scale; 95% "
-                            "bootstrap intervals over seeds; see vebench/report/claims.py)")
-    rep.tables["claims_cells"] = (claims.cells_table(cells), "every comparison behind the "
-                                  "claims table")
-    rep.tables["summary"] = (summary_table(per_run, res.runs), "per configuration: IQM and 95% "
-                             "bootstrap CI over seeds of the final return and of the mean "
-                             "return over training (AUC)")
+    rep.tables["claims"] = (
+        claims.table(cells),
+        "the paper's conclusions, tested on these results, on the final return and on the mean "
+        "return over training: one pooled test per claim (each cell's contrast over its "
+        "setting's return scale, averaged; 95% Yuen-Welch t interval over seeds; margin "
+        f"{claims.MARGIN:.0%} of the return scale), n = the fewest seeds of a configuration "
+        "used, cells counted when they hold on their own after Holm's correction "
+        "(vebench/report/claims.py)",
+    )
+    rep.tables["claims_cells"] = (
+        claims.cells_table(cells),
+        "every comparison behind the claims table",
+    )
+    rep.tables["summary"] = (
+        summary_table(per_run, res.runs),
+        "per configuration: IQM and 95% "
+        "bootstrap CI over seeds of the final return and of the mean "
+        "return over training (AUC)",
+    )
     times = timetable.with_paper(timetable.measured(per_run))
     rep.tables["time_table"] = (times, timetable.NOTE + timetable.PAPER_NOTE)
     rep.tables["provenance"] = (provenance_table(res.runs), "where every run comes from")
     failed = res.runs[res.runs.status == "failed"]
     for _, row in failed.iterrows():
         first = str(row.get("error", "")).splitlines()[0] if row.get("error") else "?"
-        rep.missing.append(f"run {row.run_id} ({row.method_label} H={row.horizon} seed "
-                           f"{row.seed}) failed: {first}")
+        rep.missing.append(
+            f"run {row.run_id} ({row.method_label} H={row.horizon} seed {row.seed}) failed: {first}"
+        )
     return rep
 
 
 def _png(fig) -> bytes:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110)
-    plt.close(fig)
     return buffer.getvalue()
 
 
@@ -161,36 +219,82 @@ def write_table(table: pd.DataFrame, path: Path) -> None:
     results.atomic_write(Path(path), table.to_csv(index=False))
 
 
+# The page checks itself once loaded: every figure decoded, nothing wider than the window
+# (wide tables scroll inside their own box). A browser test reads the result from
+# <body data-selfcheck="...">, as does anyone with the developer tools open.
+SELF_CHECK = """
+<script>
+window.addEventListener("load", function () {
+  var images = Array.from(document.images);
+  var broken = images.filter(function (i) { return !(i.complete && i.naturalWidth > 0); });
+  var width = document.documentElement.clientWidth;
+  var wide = Array.from(document.body.children).filter(function (e) {
+    return e.getBoundingClientRect().right > width + 1;
+  });
+  document.body.dataset.selfcheck = JSON.stringify({
+    images: images.length, broken: broken.map(function (i) { return i.alt; }),
+    overflowing: wide.map(function (e) { return e.tagName + (e.id ? "#" + e.id : ""); }),
+    page_width: document.documentElement.scrollWidth, window_width: width});
+});
+</script>
+"""
+STYLE = (
+    "body{font-family:sans-serif;margin:2em;max-width:100%}"
+    "table{border-collapse:collapse;font-size:12px}"
+    "td,th{border:1px solid #ccc;padding:2px 6px;vertical-align:top;max-width:40em;"
+    "overflow-wrap:anywhere}"
+    ".table{overflow-x:auto;max-width:100%}img{max-width:100%;height:auto}"
+)
+
+
 def write(rep: Report, out: Path) -> Path:
     """Write `rep` into `out` (files of an earlier report there are replaced); returns the
-    path of index.html."""
+    path of index.html. The page reads in the order a person asks: the claims, what is
+    missing, the figures (the paper's layout: method rows by environment columns), then the
+    tables behind them and the provenance."""
     out = Path(out)
     pngs = {name: _png(fig) for name, (fig, _) in rep.figures.items()}
     md = ["# vebench report", f"results: `{rep.source}`", ""]
     body = [f"<h1>vebench report</h1><p>results: <code>{html.escape(rep.source)}</code></p>"]
-    if rep.missing:
-        md += ["## Missing", *[f"- {m}" for m in rep.missing], ""]
-        body.append("<h2>Missing</h2><ul>" + "".join(f"<li>{html.escape(m)}</li>"
-                                                     for m in rep.missing) + "</ul>")
-    order = ["claims", "summary", "time_table", "claims_cells", "provenance"]
-    for name in [n for n in order if n in rep.tables]:
+
+    def table_section(name: str) -> None:
         df, caption = rep.tables[name]
         write_table(df, out / f"{name}.csv")
-        shown = timetable.wide(df, compare_paper=True) if name == "time_table" and not df.empty \
-            else df     # the time table is shown as the paper's (H columns), kept long in CSV
-        md += [f"## {name}", caption, "", markdown_table(shown), ""]
-        body.append(f"<h2>{name}</h2><p>{html.escape(caption)}</p>"
-                    + shown.to_html(index=False, na_rep="", float_format=lambda v: f"{v:.4g}"))
+        shown = (
+            timetable.wide(df, compare_paper=True) if name == "time_table" and not df.empty else df
+        )  # the time table is shown as the paper's (H columns), kept long in CSV
+        md.extend([f"## {name}", caption, "", markdown_table(shown), ""])
+        body.append(
+            f"<h2 id='{name}'>{name}</h2><p>{html.escape(caption)}</p><div class='table'>"
+            + shown.to_html(index=False, na_rep="", float_format=lambda v: f"{v:.4g}")
+            + "</div>"
+        )
+
+    if "claims" in rep.tables:
+        table_section("claims")
+    if rep.missing:
+        md += ["## Missing", *[f"- {m}" for m in rep.missing], ""]
+        body.append(
+            "<h2 id='missing'>Missing</h2><ul>"
+            + "".join(f"<li>{html.escape(m)}</li>" for m in rep.missing)
+            + "</ul>"
+        )
     for name, (_, caption) in rep.figures.items():
         results.atomic_write(out / f"{name}.png", pngs[name])
         md += [f"## {name}", caption, "", f"![{name}]({name}.png)", ""]
         encoded = base64.b64encode(pngs[name]).decode()
-        body.append(f"<h2>{name}</h2><p>{html.escape(caption)}</p>"
-                    f'<img alt="{name}" src="data:image/png;base64,{encoded}">')
+        body.append(
+            f"<h2 id='{name}'>{name}</h2><p>{html.escape(caption)}</p>"
+            f'<img alt="{name}" src="data:image/png;base64,{encoded}">'
+        )
+    for name in ["summary", "time_table", "claims_cells", "provenance"]:
+        if name in rep.tables:
+            table_section(name)
     results.atomic_write(out / "report.md", "\n".join(md) + "\n")
-    page = ("<!doctype html><html><head><meta charset='utf-8'><title>vebench report</title>"
-            "<style>body{font-family:sans-serif;margin:2em}table{border-collapse:collapse;"
-            "font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px}img{max-width:100%}"
-            "</style></head><body>" + "".join(body) + "</body></html>")
+    page = (
+        "<!doctype html><html><head><meta charset='utf-8'><title>vebench report</title>"
+        "<meta name='viewport' content='width=device-width'>"
+        f"<style>{STYLE}</style></head><body>" + "".join(body) + SELF_CHECK + "</body></html>"
+    )
     results.atomic_write(out / "index.html", page)
     return out / "index.html"

@@ -1,0 +1,133 @@
+"""The claims' statistics: intervals with known coverage at the suites' seed counts, and one
+verdict per claim that does not drift with the number of cells (simulated worlds)."""
+
+import numpy as np
+import pytest
+
+from vebench.report import claims, stats
+
+RNG_SEED = 7
+# Returns like real learning curves: normal, skewed, heavy-tailed, and a run that collapses.
+DISTRIBUTIONS = {
+    "normal": lambda rng, n: rng.normal(0.0, 1.0, n),
+    "lognormal": lambda rng, n: rng.lognormal(0.0, 1.0, n),
+    "student-t(2)": lambda rng, n: rng.standard_t(2, n),
+    "collapse 20%": lambda rng, n: np.where(
+        rng.random(n) < 0.2, rng.uniform(0.0, 0.2, n), rng.normal(0.8, 0.05, n)
+    ),
+}
+
+
+def population_iqm(draw, rng) -> float:
+    return float(stats.iqm(draw(rng, 2_000_000)))
+
+
+@pytest.mark.parametrize("n", [3, 5, 9])
+@pytest.mark.parametrize("name", list(DISTRIBUTIONS))
+def test_yuen_welch_intervals_cover_at_least_90_percent(name, n):
+    """Two configurations of different shapes (the distribution and a normal one), their IQM
+    difference: the 95% interval covers the true difference in >= 90% of 1000 worlds."""
+    rng = np.random.default_rng(RNG_SEED)
+    draw, other = DISTRIBUTIONS[name], DISTRIBUTIONS["normal"]
+    truth = population_iqm(draw, rng) - population_iqm(other, rng)
+    hits = 0
+    for _ in range(1000):
+        est = stats.contrast([draw(rng, n), other(rng, n)], [1.0, -1.0])
+        hits += est.lo <= truth <= est.hi
+    assert hits / 1000 >= 0.90, f"{name}, n={n}: coverage {hits / 1000:.3f}"
+
+
+@pytest.mark.parametrize("n", [3, 5, 9])
+def test_the_three_horizon_contrast_of_claim_1_covers_too(n):
+    rng = np.random.default_rng(RNG_SEED)
+    draw = DISTRIBUTIONS["lognormal"]
+    weights = claims.shrinking_gain_weights([0, 1, 5])
+    shifts = np.array([0.0, 2.0, 3.0])
+    truth = float(np.dot(weights, shifts))  # the same shape shifted: IQM differences are shifts
+    hits = 0
+    for _ in range(1000):
+        est = stats.contrast([draw(rng, n) + s for s in shifts], weights)
+        hits += est.lo <= truth <= est.hi
+    assert hits / 1000 >= 0.90
+
+
+def test_the_percentile_bootstrap_does_not_cover_at_three_seeds():
+    """Why it is not used: 10 distinct resamples of 3 seeds; its 95% interval covers far less."""
+    rng = np.random.default_rng(RNG_SEED)
+    draw = DISTRIBUTIONS["student-t(2)"]
+    hits = sum(
+        (e := stats.iqm_difference(draw(rng, 3) + 1.0, draw(rng, 3))).lo <= 1.0 <= e.hi
+        for _ in range(200)
+    )
+    assert hits / 200 < 0.88
+
+
+def test_contrast_equals_scipys_yuen_interval():
+    from scipy import stats as sp
+
+    a = np.array([1.0, 2, 3, 4, 5, 9, 2, 4])
+    b = np.array([2.0, 3, 4, 9, 10, 1, 0, 5])
+    ci = sp.ttest_ind(a, b, trim=0.25, equal_var=False).confidence_interval(0.95)
+    est = stats.contrast([a, b], [1.0, -1.0])
+    assert est.lo == pytest.approx(ci.low) and est.hi == pytest.approx(ci.high)
+
+
+def test_shrinking_gain_weights_by_hand():
+    # H = 0, 1, 3: g0 = S1 - S0, g1 = (S3 - S1) / 2; g0 - g1 = -S0 + 1.5 S1 - 0.5 S3
+    assert claims.shrinking_gain_weights([0, 1, 3]) == pytest.approx([-1.0, 1.5, -0.5])
+
+
+def test_holm_by_hand():
+    # sorted 0.001, 0.02, 0.03 against 0.05/3, 0.05/2, 0.05/1: the first two are rejected
+    assert stats.holm([0.03, 0.001, 0.02], 0.05) == [True, True, True]
+    assert stats.holm([0.04, 0.001, 0.03], 0.05) == [False, True, False]
+
+
+def _world_cells(rng, settings: int, n: int, difference: float) -> list[claims.Cell]:
+    """Claim-2-like cells: S(oracle) - S(learned) should be at most 10% of the scale (100).
+    Each setting has its own level; seeds are lognormal around it."""
+    cells = []
+    for s in range(settings):
+        level = 500.0 + 100.0 * s
+        oracle = level + difference + 30.0 * (rng.lognormal(0.0, 0.5, n) - 1.0)
+        learned = level + 30.0 * (rng.lognormal(0.0, 0.5, n) - 1.0)
+        a, b = (f"s{s}", "oracle"), (f"s{s}", "learned")
+        scores = {a: oracle, b: learned}
+        comparison = claims.Comparison(
+            2, f"s{s}", "S(oracle) - S(learned)", ((a, 1.0), (b, -1.0)), "below", 100.0, 1000.0
+        )
+        cells.append(claims.evaluate(comparison, scores, {}, "final return"))
+    return cells
+
+
+def test_the_verdict_does_not_drift_with_the_number_of_settings():
+    """Where the claim holds (the oracle is no better), adding settings keeps a supported claim
+    supported: of 300 worlds supported on their first 2 settings, at most 5% are anything else
+    on 8; and 'contradicted' stays below the 2.5% error at every size."""
+    rng = np.random.default_rng(RNG_SEED)
+    verdicts = {2: [], 8: []}
+    for _ in range(300):
+        cells = _world_cells(rng, 8, 5, difference=0.0)
+        for k in verdicts:
+            verdicts[k].append(claims.claim_verdict(cells[:k])[0])
+    kept = [v8 for v2, v8 in zip(verdicts[2], verdicts[8], strict=True) if v2 == "supported"]
+    assert len(kept) > 100
+    assert sum(v != "supported" for v in kept) / len(kept) <= 0.05
+    for k, vs in verdicts.items():
+        assert sum(v == "contradicted" for v in vs) / len(vs) <= 0.025, k
+    # More settings: more often supported, never less (the pooled interval narrows).
+    rate = {k: sum(v == "supported" for v in vs) / len(vs) for k, vs in verdicts.items()}
+    assert rate[8] >= rate[2]
+
+
+def test_a_reversed_world_is_contradicted():
+    rng = np.random.default_rng(RNG_SEED)
+    cells = _world_cells(rng, 4, 5, difference=300.0)  # the oracle 30% of the scale better
+    assert claims.claim_verdict(cells)[0] == "contradicted"
+
+
+def test_cells_with_too_few_seeds_get_no_verdict_and_leave_the_pool():
+    rng = np.random.default_rng(RNG_SEED)
+    cells = _world_cells(rng, 2, 2, difference=0.0)
+    assert all(c.verdict == "too few seeds (n = 2)" for c in cells)
+    assert claims.claim_verdict(cells)[0] == "too few seeds (n = 2)"
