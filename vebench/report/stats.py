@@ -3,11 +3,15 @@
 The point estimate is the interquartile mean (IQM: the mean of the middle 50% of the values,
 `scipy.stats.trim_mean(x, 0.25)`), which is robust to one outlying seed yet uses more of the data
 than the median (Agarwal et al., 2021, "Deep RL at the edge of the statistical precipice"). With
-fewer than four seeds nothing is trimmed and the IQM is the mean. Intervals are 95% percentile
-bootstrap intervals over seeds from `scipy.stats.bootstrap`; several samples (one per
-configuration) are resampled independently, so a statistic of several configurations (a
-difference of IQMs, say) gets an interval too. With fewer than two values in a sample there is no
-interval (NaN), and the callers report "not enough data".
+fewer than four seeds nothing is trimmed and the IQM is the mean.
+
+Two interval methods. `bootstrap` (95% percentile bootstrap over seeds, `scipy.stats.bootstrap`,
+samples resampled independently) draws the figures' error bars and the summary table. `contrast`
+(a Yuen-Welch t interval for a linear combination of IQMs of independent samples) is what the
+claims test with: at 3 seeds the percentile bootstrap has 10 distinct resamples and covers 74-85%
+in simulation, the t interval 95-98% (tests/test_claims_statistics.py). `holm` is Holm's
+step-down correction. With fewer than two values in a sample there is no interval (NaN), and the
+callers report "not enough data".
 """
 
 from __future__ import annotations
