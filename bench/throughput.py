@@ -113,14 +113,7 @@ def model_rate(env: str, minibatches: int = 20) -> dict:
     program = jax.jit(jax.vmap(lambda s: trainer._fit_model(s, minibatches))).lower(state).compile()
     seconds = _timed(program, state)
     rate = minibatches / seconds
-    budget = dict(
-        steps=spec.steps,
-        num_envs=spec.num_envs,
-        min_replay=spec.min_replay,
-        replay_size=spec.replay_size,
-        batch_size=spec.model_batch_size,
-    )
-    per_run = {name: run_minibatches(s, **budget) for name, s in MODEL_SCHEDULES.items()}
+    per_run = {name: run_minibatches(s, spec) for name, s in MODEL_SCHEDULES.items()}
     return {
         "env": env,
         "minibatches_per_s": rate,

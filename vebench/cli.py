@@ -248,7 +248,8 @@ def run_cli(
     out = out if out is not None else Path("results") / loaded.name / scale
     from vebench import results
 
-    plans = runner.plan(chosen, out)
+    store = results.read_store(out)
+    plans = runner.plan(chosen, out, store)
     needed = sum(results.estimated_bytes(p.group.spec, len(p.todo)) for p in plans)
     check_output(out, "--out", needed)
     if dry_run:
@@ -258,7 +259,7 @@ def run_cli(
     echo = lambda line: typer.echo(line, err=True)  # noqa: E731
     on_sigterm_interrupt()
     try:
-        summary = runner.run_scale(chosen, out, echo)
+        summary = runner.run_scale(chosen, out, echo, store)
     except KeyboardInterrupt as exc:
         interrupted(exc, "the runs written so far are kept; run the same command again to resume")
     except outputs.WriteError as exc:

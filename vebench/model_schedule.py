@@ -18,7 +18,7 @@ the prefilled replay (``pretrain_epochs``) and once after every collection step
 from __future__ import annotations
 
 import dataclasses
-import math
+import fractions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -29,19 +29,21 @@ class ModelSchedule:
     learning_rate: float
     min_minibatches_per_step: int = 0
 
-    def minibatches(
-        self, replay_transitions: int, epochs: float, batch_size: int, minimum: int = 0
-    ) -> int:
-        """floor(N / batch_size * epochs), at least `minimum`."""
-        return max(minimum, math.floor(replay_transitions / batch_size * epochs))
+    @staticmethod
+    def minibatches(replay_transitions, epochs: float, batch_size: int):
+        """floor(N / batch_size * epochs) with the epochs as an exact fraction, so that a Python
+        int and a traced int32 N (the trainer's) give the same count."""
+        e = fractions.Fraction(epochs).limit_denominator(1000)
+        return (replay_transitions * e.numerator) // (batch_size * e.denominator)
 
     def pretrain_minibatches(self, replay_transitions: int, batch_size: int) -> int:
         return self.minibatches(replay_transitions, self.pretrain_epochs, batch_size)
 
-    def step_minibatches(self, replay_transitions: int, batch_size: int) -> int:
-        return self.minibatches(
-            replay_transitions, self.epochs_per_step, batch_size, self.min_minibatches_per_step
-        )
+    def step_minibatches(self, replay_transitions, batch_size: int, maximum=max):
+        """After a collection step, at least `min_minibatches_per_step`; `maximum`: `max` for
+        Python ints, `jnp.maximum` for traced ones."""
+        count = self.minibatches(replay_transitions, self.epochs_per_step, batch_size)
+        return maximum(count, self.min_minibatches_per_step)
 
 
 MODEL_SCHEDULES = {
@@ -57,22 +59,14 @@ MODEL_SCHEDULES = {
 SCHEDULE_NAMES = tuple(MODEL_SCHEDULES)
 
 
-def run_minibatches(
-    schedule: ModelSchedule,
-    *,
-    steps: int,
-    num_envs: int,
-    min_replay: int,
-    replay_size: int,
-    batch_size: int,
-) -> int:
-    """Model minibatches of a whole run under `schedule`, with the trainer's budget arithmetic
-    (`vebench.train.Trainer`): prefill ceil(min_replay / E) rows, then one row of E transitions
-    per collection step, the replay capped at replay_size // E rows."""
-    prefill = math.ceil(min_replay / num_envs)
-    iters = max(math.ceil((steps - prefill * num_envs) / num_envs), 1)
-    cap = max(min(replay_size, steps) // num_envs, prefill + 1)
-    total = schedule.pretrain_minibatches(prefill * num_envs, batch_size)
-    for i in range(1, iters + 1):
-        total += schedule.step_minibatches(min(prefill + i, cap) * num_envs, batch_size)
+def run_minibatches(schedule: ModelSchedule, spec) -> int:
+    """Model minibatches of a whole run of the resolved `spec` under `schedule`, on the
+    trainer's collection schedule (`RunSpec.budget`): pre-training on the prefilled replay,
+    then one fit after each collection step, the replay capped at its capacity."""
+    budget, E = spec.budget(), spec.num_envs
+    rows = budget.prefill_iters
+    total = schedule.pretrain_minibatches(rows * E, spec.model_batch_size)
+    for _ in range(sum(budget.interval_iters)):
+        rows = min(rows + 1, budget.replay_rows)
+        total += schedule.step_minibatches(rows * E, spec.model_batch_size)
     return total

@@ -10,7 +10,6 @@ atomically (`vebench.results.atomic_write`), so what was written before stays wh
 
 from __future__ import annotations
 
-import errno
 import os
 import shutil
 import tempfile
@@ -97,18 +96,3 @@ def check_file(path: Path, option: str, needed_bytes: int = 0) -> None:
     if path.is_dir():
         raise OutputError(f"{option} {str(path)!r} is a directory; allowed: a file path")
     _check_under(path.parent, option, path, needed_bytes)
-
-
-def is_write_error(exc: BaseException) -> bool:
-    """Errors of the filesystem while writing results (not programming errors)."""
-    return isinstance(exc, OSError) and exc.errno in (
-        errno.ENOSPC,
-        errno.EDQUOT,
-        errno.EROFS,
-        errno.EACCES,
-        errno.EPERM,
-        errno.EIO,
-        errno.ENOENT,
-        errno.ENOTDIR,
-        errno.EFBIG,
-    )

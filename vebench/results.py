@@ -200,7 +200,7 @@ RECORD_BYTES, METRIC_ROW_BYTES, METRICS_PER_INTERVAL = 4_000, 45, 30
 
 def estimated_bytes(spec, runs: int) -> int:
     """What `runs` runs of `spec` write into a store, consolidated tables included."""
-    per_interval = METRICS_PER_INTERVAL + 3 * len(getattr(spec, "tv_horizons", ()))
+    per_interval = METRICS_PER_INTERVAL + 3 * len(spec.tv_horizons)
     per_run = RECORD_BYTES + spec.evals * per_interval * METRIC_ROW_BYTES
     return 2 * runs * per_run
 

@@ -55,10 +55,11 @@ class Summary:
         )
 
 
-def plan(scale: Scale, out: Path) -> list[GroupPlan]:
+def plan(scale: Scale, out: Path, store: results.StoreContents | None = None) -> list[GroupPlan]:
     """Every group of `scale` with its done / to-train seeds in `out`; reads, writes nothing.
-    A run whose files fail the store's check (`results.read_store`) is not done."""
-    store = results.read_store(Path(out))
+    A run whose files fail the store's check (`results.read_store`) is not done. `store`: the
+    store's contents when the caller has read them already."""
+    store = results.read_store(Path(out)) if store is None else store
     damaged = {d.run_id for d in store.damaged}
     plans = []
     for g in scale.groups:
@@ -133,11 +134,18 @@ def _train_group(p: GroupPlan, out: Path, on_interval, suite: str, scale: str) -
     return keep
 
 
-def run_scale(scale: Scale, out: Path, echo: Callable[[str], None]) -> Summary:
-    """Train every run of `scale` not done in `out`, with progress through `echo`."""
+def run_scale(
+    scale: Scale,
+    out: Path,
+    echo: Callable[[str], None],
+    store: results.StoreContents | None = None,
+) -> Summary:
+    """Train every run of `scale` not done in `out`, with progress through `echo`. `store`: the
+    store's contents when the caller has read them already (each read checks every file)."""
     out = Path(out)
     shutil.rmtree(out / ".staging", ignore_errors=True)  # a killed runner's leftovers
-    plans = plan(scale, out)
+    store = results.read_store(out) if store is None else store
+    plans = plan(scale, out, store)
     summary = Summary(skipped=sum(len(p.done) for p in plans))
     total = sum(len(p.todo) for p in plans)
     todo = [(i, p) for i, p in enumerate(plans, 1) if p.todo]
@@ -145,7 +153,7 @@ def run_scale(scale: Scale, out: Path, echo: Callable[[str], None]) -> Summary:
         f"suite {scale.suite}, scale {scale.name}: {scale.runs} runs in {len(plans)} seed "
         f"groups; {summary.skipped} done in {out}, {total} to train"
     )
-    for damage in results.read_store(out).damaged:
+    for damage in store.damaged:
         echo(f"  {damage.line()}: it is trained again if it belongs to this scale")
     t0, finished = time.perf_counter(), 0
     for i, p in todo:

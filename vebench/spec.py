@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import os
 from typing import Any
 
@@ -33,6 +34,17 @@ MODELS = ("none", "oracle", "learned")
 
 class SpecError(ValueError):
     """A run specification that cannot run; the message names the bad value and what is allowed."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """prefill_iters: collection steps of uniform actions before training; interval_iters: the
+    training collection steps of each evaluation interval; replay_rows: the replay's capacity in
+    collection steps (rows of num_envs transitions)."""
+
+    prefill_iters: int
+    interval_iters: tuple[int, ...]
+    replay_rows: int
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,6 +267,18 @@ class RunSpec:
                 f"horizon needs about {need / 2**30:,.0f} GiB for the targets; this "
                 f"machine has {have / 2**30:.0f} GiB; allowed: fewer particles"
             )
+
+    def budget(self) -> Budget:
+        """The run's collection schedule (the spec resolved): the one place the trainer and the
+        model schedule's counts take it from."""
+        E = self.num_envs
+        prefill = math.ceil(self.min_replay / E)
+        # Exact (validate checks that the budget divides into collection steps): the training
+        # iterations are spread over the intervals, the first ones one longer.
+        train = max((self.steps - prefill * E) // E, 1)
+        q, r = divmod(train, self.evals)
+        rows = max(min(self.replay_size, self.steps) // E, prefill + 1)
+        return Budget(prefill, tuple([q + 1] * r + [q] * (self.evals - r)), rows)
 
     @property
     def method(self) -> str:

@@ -18,8 +18,6 @@ the program carry on.
 from __future__ import annotations
 
 import dataclasses
-import fractions
-import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -53,10 +51,14 @@ class TrainState:
     env_state: EnvState  # [num_envs]
     model: Any  # EnsembleState for the learned model, else an empty dict
     key: jax.Array
-    diverged: jax.Array  # bool []
     diverged_step: jax.Array  # int32 [] env_steps at the update that diverged, -1 if none
     env_steps: jax.Array  # int32 [] real agent steps so far (all envs)
     model_minibatches: jax.Array  # int32 [] learned-model minibatches so far (pre-training too)
+
+    @property
+    def diverged(self) -> jax.Array:
+        """bool []: the seed has diverged (and its parameters are frozen)."""
+        return self.diverged_step >= 0
 
 
 @dataclasses.dataclass
@@ -116,15 +118,10 @@ class Trainer:
         )
         self.agent = ActorCritic(config, env.obs_size, env.action_size, model)
         self.tv_oracle = OracleDynamics(env) if spec.tv_horizons else None
-        E = spec.num_envs
-        self.prefill_iters = math.ceil(spec.min_replay / E)
-        # The budget is exact (RunSpec.validate checks that it divides into collection steps):
-        # the training iterations are spread over the intervals, the first ones one longer.
-        train_iters = max((spec.steps - self.prefill_iters * E) // E, 1)
-        q, r = divmod(train_iters, spec.evals)
-        self.interval_iters = [q + 1] * r + [q] * (spec.evals - r)
+        budget = spec.budget()
+        self.prefill_iters, self.replay_rows = budget.prefill_iters, budget.replay_rows
+        self.interval_iters = list(budget.interval_iters)
         self.window = spec.horizon + 1 if spec.expansion == "retrace" else 1
-        self.replay_rows = max(min(spec.replay_size, spec.steps) // E, self.prefill_iters + 1)
         self._programs: dict[str, Callable] = {}
         self._executables: dict[tuple[str, int], Callable] = {}
 
@@ -155,7 +152,6 @@ class Trainer:
             env_state,
             model,
             key,
-            jnp.zeros((), bool),
             jnp.full((), -1, jnp.int32),
             jnp.zeros((), jnp.int32),
             jnp.zeros((), jnp.int32),
@@ -183,12 +179,11 @@ class Trainer:
         )
 
     def _step_minibatches(self, state: TrainState) -> jax.Array:
-        """The schedule's minibatches after a collection step: floor(N / batch * epochs), N the
-        transitions in the replay, with the epochs as an exact fraction (int32 [])."""
-        epochs = fractions.Fraction(self.schedule.epochs_per_step).limit_denominator(1000)
+        """The schedule's minibatches after a collection step, N the transitions in the replay
+        (int32 [])."""
         n = state.replay.size * self.spec.num_envs
-        count = (n * epochs.numerator) // (self.spec.model_batch_size * epochs.denominator)
-        return jnp.maximum(count, self.schedule.min_minibatches_per_step).astype(jnp.int32)
+        count = self.schedule.step_minibatches(n, self.spec.model_batch_size, jnp.maximum)
+        return count.astype(jnp.int32)
 
     def _fit_model(self, state: TrainState, minibatches) -> TrainState:
         """`minibatches` (an int or a traced int32 []) Adam steps of the ensemble, each on
@@ -223,11 +218,10 @@ class Trainer:
             state.agent, state.obs_norm, batch, state.model, update_key, frozen=state.diverged
         )
         applied = metrics.pop("applied")
-        newly = ~applied & ~state.diverged
+        newly = ~applied & ~state.diverged  # `applied` is False for a frozen seed too
         return state.replace(
             agent=agent,
             key=key,
-            diverged=~applied,
             diverged_step=jnp.where(newly, state.env_steps, state.diverged_step),
         ), metrics
 

@@ -31,7 +31,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import io
-import math
 
 from vebench.envs.core import Env, EnvState, Transition
 
@@ -186,11 +185,6 @@ def make_env(
     )
 
 
-def agent_step_seconds(env: Env) -> float:
-    """Simulated seconds per agent step (NaN for systems without a time unit)."""
-    return float(getattr(env, "dt", math.nan))
-
-
 __all__ = [
     "ENV_DEFAULTS",
     "ENV_NAMES",
@@ -204,5 +198,4 @@ __all__ = [
     "allowed_backends",
     "default_backend",
     "oracle_capable",
-    "agent_step_seconds",
 ]

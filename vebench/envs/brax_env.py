@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from vebench.envs.cartpole import cart_off_track
 from vebench.envs.core import Env, EnvState
 
 
@@ -33,12 +34,6 @@ def _terminated_never(obs: jax.Array) -> jax.Array:
     return jnp.zeros(obs.shape[:-1], dtype=bool)
 
 
-def _terminated_cartpole_swingup(obs: jax.Array) -> jax.Array:
-    from vebench.envs.cartpole_swingup import terminated
-
-    return terminated(obs)
-
-
 def _terminated_hopper_paper(obs: jax.Array) -> jax.Array:
     # The authors' Hopper ends only when the torso is below 0.7 (obs[0] is the torso's z).
     return ~(obs[..., 0] > 0.7)
@@ -52,7 +47,7 @@ def _terminated_walker2d_paper(obs: jax.Array) -> jax.Array:
 # (variant, env) -> termination from the observation, as the environment's own step decides it.
 TERMINATION_FNS = {
     ("brax", "inverted_pendulum"): _terminated_inverted_pendulum,
-    ("brax", "cartpole_swingup"): _terminated_cartpole_swingup,
+    ("brax", "cartpole_swingup"): cart_off_track,
     ("brax", "hopper"): _terminated_hopper,
     ("brax", "walker2d"): _terminated_walker2d,
     ("brax", "halfcheetah"): _terminated_never,
@@ -84,7 +79,6 @@ class BraxEnv(Env):
     ):
         self.name = name
         self.backend = backend
-        self.variant = variant
         self.action_repeat = action_repeat
         self.episode_length = episode_length
         self._env = brax_env

@@ -139,7 +139,6 @@ class CartPole(Env):
     """
 
     backend = "analytic"
-    variant = "paper"
     obs_size = 5
     action_size = 1
     q_size = 2

@@ -19,6 +19,8 @@ from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
 from jax import numpy as jnp
 
+from vebench.envs.cartpole import cart_off_track, swingup_reward
+
 # The project's own cartpole model.  Geoms never collide (contype/conaffinity
 # 0), neither joint has a range (both unlimited), so the cart can leave
 # |x| <= 1 (episode termination) and the pole can swing through full circles.
@@ -52,66 +54,9 @@ _CARTPOLE_XML = """
 </mujoco>
 """
 
-_X_LIMIT = 1.0
-
-
-def terminated(obs: jax.Array) -> jax.Array:
-    """Termination test from observations alone.
-
-    Args:
-      obs: array of shape ``(..., 5)`` with ``obs[..., 0] = x`` (cart position).
-
-    Returns:
-      bool array of shape ``obs.shape[:-1]``, True where ``|x| > 1``.
-    """
-    return jnp.abs(obs[..., 0]) > _X_LIMIT
-
-
-def _tolerance(x, margin, value_at_margin=0.1, sigmoid="gaussian"):
-    """dm_control-style tolerance with bounds (0, 0), in ``[0, 1]``.
-
-    Equals 1 at ``x = 0`` and ``value_at_margin`` at ``|x| = margin``.
-    ``sigmoid='gaussian'``: ``exp(-0.5 * (d * s)**2)``, ``s = sqrt(-2 ln v)``;
-    ``sigmoid='quadratic'``: ``max(1 - (d * s)**2, 0)``, ``s = sqrt(1 - v)``;
-    with ``d = x / margin`` and ``v = value_at_margin``.
-    """
-    d = x / margin
-    if sigmoid == "gaussian":
-        scale = jnp.sqrt(-2.0 * jnp.log(value_at_margin))
-        return jnp.exp(-0.5 * (d * scale) ** 2)
-    if sigmoid == "quadratic":
-        scaled = d * jnp.sqrt(1.0 - value_at_margin)
-        return jnp.where(jnp.abs(scaled) < 1.0, 1.0 - scaled**2, 0.0)
-    raise ValueError(f"unknown sigmoid {sigmoid!r}")
-
-
-def reward_fn(obs: jax.Array, ctrl: jax.Array) -> jax.Array:
-    """Smooth dm_control swing-up reward in ``[0, 1]``.
-
-    ``reward = upright * centered * small_control * small_velocity`` with
-
-    * ``upright = (cos(theta) + 1) / 2``
-    * ``centered = (1 + tol(x, margin=2)) / 2``
-    * ``small_control = (4 + tol_quadratic(u, margin=1, value_at_margin=0)) / 5``
-    * ``small_velocity = (1 + tol(theta_dot, margin=5)) / 2``
-
-    where ``tol`` is the gaussian tolerance (1 at 0, 0.1 at the margin) and
-    ``tol_quadratic(u) = max(1 - u**2, 0)``.
-
-    Args:
-      obs: ``(..., 5)`` observation ``[x, cos, sin, x_dot, theta_dot]``.
-      ctrl: ``(..., 1)`` control in ``[-1, 1]``.
-
-    Returns:
-      reward of shape ``obs.shape[:-1]``.
-    """
-    upright = (obs[..., 1] + 1.0) / 2.0
-    centered = (1.0 + _tolerance(obs[..., 0], margin=2.0)) / 2.0
-    small_control = (
-        4.0 + _tolerance(ctrl, margin=1.0, value_at_margin=0.0, sigmoid="quadratic")
-    ) / 5.0
-    small_velocity = (1.0 + _tolerance(obs[..., 4], margin=5.0)) / 2.0
-    return upright * centered * small_control.mean(-1) * small_velocity
+# The swing-up reward and the |x| > 1 termination are the same functions as the `paper`
+# variant's cart-pole (dm_control's, as the authors'); only the system differs.
+terminated = cart_off_track
 
 
 class CartpoleSwingup(PipelineEnv):
@@ -122,7 +67,7 @@ class CartpoleSwingup(PipelineEnv):
     Physics timestep 0.01 s with ``n_frames=1`` (``dt = 0.01``) for
     'generalized'; 0.0025 s x 4 frames (``dt = 0.01``) for 'positional' and
     'spring'.  See the module docstring for the observation/action conventions
-    and :func:`reward_fn` for the reward.
+    and `vebench.envs.cartpole.swingup_reward` for the reward.
     """
 
     def __init__(self, backend: str = "generalized", **kwargs):
@@ -151,7 +96,7 @@ class CartpoleSwingup(PipelineEnv):
         ctrl = jnp.clip((action + 1.0) * (hi - lo) * 0.5 + lo, lo, hi)
         pipeline_state = self.pipeline_step(state.pipeline_state, ctrl)
         obs = self._get_obs(pipeline_state)
-        reward = reward_fn(obs, ctrl)
+        reward = swingup_reward(obs, ctrl)
         done = terminated(obs).astype(jnp.float32)
         return state.replace(pipeline_state=pipeline_state, obs=obs, reward=reward, done=done)
 

@@ -512,7 +512,8 @@ def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
     contradicted when in none, else mixed."""
     if not cells:
         return "not enough data", None
-    if cells[0].claim == 10:
+    if all(c.comparison is None and not c.estimate.has_interval for c in cells):
+        # Timings (claim 10): one measurement per program, no interval to pool.
         supported = sum(c.verdict == "supported" for c in cells)
         return (
             "supported"

@@ -209,9 +209,8 @@ def per_run(res: Results) -> pd.DataFrame:
     curves = metric_frame(res, "eval_return")
     if curves.empty:
         return pd.DataFrame(columns=["run_id", "setting", "final", "auc"])
-    budget = res.runs.set_index("run_id")["steps"].where(
-        res.runs.set_index("run_id").status == "diverged"
-    )
+    runs = res.runs.set_index("run_id")
+    budget = runs.steps.where(runs.status == "diverged")
     summary = (
         curves.groupby("run_id")
         .apply(
