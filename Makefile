@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PEER_VENV := .venv-brax-peer
 
-.PHONY: run test lint test-fast bench bench-peer clean
+.PHONY: run test lint test-fast bench bench-peer report clean
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -19,6 +19,11 @@ $(STAMP): pyproject.toml requirements.lock
 run: $(STAMP)
 	$(BIN)/vebench run smoke --scale smoke --out results/smoke
 	$(BIN)/vebench report results/smoke --out reports/smoke
+
+# The committed reproduction's report (reports/cpu/) and the README's results block, from the
+# committed store results/cpu/ (regenerate after adding results; a test checks they agree).
+report: $(STAMP)
+	$(BIN)/vebench report results/cpu --out reports/cpu --readme README.md
 
 # Lint and format checks (ruff, configured in pyproject.toml), then all tests, the slow learning
 # check included.
@@ -38,11 +43,14 @@ $(PEER_VENV)/.installed: bench/requirements-brax-peer.txt
 	$(PEER_VENV)/bin/python -m pip install -q -r bench/requirements-brax-peer.txt
 	touch $@
 
-# Throughput benchmark (prints a table) with brax's own SAC trainer beside it.
+# Throughput benchmark (prints its tables; about 30 minutes on 2 CPU cores): brax's own SAC
+# trainer beside it, start-up cold and warm, --jobs 1 vs 2, and the InvertedPendulum column's
+# measured and extrapolated time when a cpu-scale store is at results/cpu.
+BENCH_STORE := $(if $(wildcard results/cpu/runs.csv),--store results/cpu)
 bench: $(STAMP) $(PEER_VENV)/.installed
 	mkdir -p bench/results
 	$(PEER_VENV)/bin/python bench/brax_peer.py --seeds 0,1,2 --steps 10000 --json bench/results/brax_peer.json
-	$(BIN)/python bench/throughput.py --peer bench/results/brax_peer.json
+	$(BIN)/python bench/throughput.py --peer bench/results/brax_peer.json --startup --jobs-scaling $(BENCH_STORE)
 
 clean:
-	rm -rf $(VENV) $(PEER_VENV) results bench/results reports/smoke
+	rm -rf $(VENV) $(PEER_VENV) results/smoke bench/results reports/smoke  # never the committed stores

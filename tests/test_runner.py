@@ -51,6 +51,8 @@ def tiny(tmp_path_factory):
 
 
 def vebench_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
+    """`vebench run` of `suite`, one group at a time unless `extra` says otherwise."""
+    extra = extra if "--jobs" in extra else ("--jobs", "1", *extra)
     return [
         str(VEBENCH),
         "run",
@@ -170,6 +172,78 @@ def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, tmp_pat
     assert (part / "runs" / f"{kept}.json").read_bytes() == kept_bytes
     assert not list((part / ".staging").glob("*"))
     assert_same_results(part, ref)
+
+
+def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, tmp_path):
+    """`--jobs 2` trains both groups at once in worker processes: the same runs, statuses and
+    metric values (bit for bit) as `--jobs 1`, nothing left in staging, each worker's progress
+    echoed under its group's label."""
+    cache = tmp_path / "cache"
+    one, two = tmp_path / "one", tmp_path / "two"
+    for out, jobs in ((one, "1"), (two, "2")):
+        done = subprocess.run(
+            vebench_run(tiny, out, cache, "--jobs", jobs),
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
+        assert done.returncode == 0, done.stderr[-3000:]
+        assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
+    assert "2 groups at once" in done.stderr and "[group 2] interval 2/2" in done.stderr
+    assert not list((two / ".staging").glob("*"))
+    assert_same_results(two, one)
+
+    # SIGKILL the runner while its workers train: the workers die with it (no orphan writes
+    # into staging), and the same command completes the store with the same numbers.
+    killed = tmp_path / "killed"
+    proc = subprocess.Popen(
+        vebench_run(tiny, killed, cache, "--jobs", "2"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 600
+    while not list((killed / ".staging").glob("*/runs")) and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    workers = subprocess.run(
+        ["pgrep", "-P", str(proc.pid)], capture_output=True, text=True
+    ).stdout.split()
+    assert workers
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    deadline = time.monotonic() + 30
+    while any(Path(f"/proc/{w}").exists() for w in workers):
+        assert time.monotonic() < deadline, "a worker outlived its runner"
+        time.sleep(0.1)
+    again = subprocess.run(
+        vebench_run(tiny, killed, cache, "--jobs", "2"), capture_output=True, text=True, timeout=900
+    )
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert_same_results(killed, one)
+
+
+@pytest.mark.parametrize("jobs", ["0", "-1", "1025", "two"])
+def test_bad_jobs_exit_2_writing_nothing(tiny, tmp_path, jobs):
+    out = tmp_path / "out"
+    result = CliRunner().invoke(
+        app, ["run", str(tiny), "--scale", "smoke", "--out", str(out), "--jobs", jobs]
+    )
+    assert result.exit_code == 2 and "--jobs" in result.output, result.output
+    assert not out.exists()
+
+
+def test_default_jobs_is_bounded_by_cores_and_memory(tiny, tmp_path, monkeypatch):
+    plans = runner.plan(suites.load(str(tiny)).scale("smoke"), tmp_path)
+    need = runner.group_memory_bytes(plans[0])
+    assert need > runner.WORKER_BASE_BYTES
+    monkeypatch.setattr(runner.os, "sched_getaffinity", lambda pid: set(range(8)))
+    monkeypatch.setattr(runner, "available_memory_bytes", lambda: 10 * need)
+    assert runner.default_jobs(plans) == 2  # two groups to train
+    monkeypatch.setattr(runner, "available_memory_bytes", lambda: need + need // 2)
+    assert runner.default_jobs(plans) == 1  # room for one
+    monkeypatch.setattr(runner, "available_memory_bytes", lambda: need // 2)
+    assert runner.default_jobs(plans) == 1  # never zero
 
 
 def test_a_run_that_raises_is_recorded_failed_and_retried(tiny, tmp_path, monkeypatch):

@@ -129,6 +129,10 @@ def test_train_and_record_writes_tidy_tables(tmp_path, sac_trainer):
     metrics = results.read_table(tmp_path / "metrics.csv")
     assert sorted(runs.run_id) == sorted(r["run_id"] for r in rows)
     assert set(runs.status) == {"complete"}
+    # The first update comes after the prefill, before the end of the run.
+    assert (runs.first_update_s > runs.prefill_s).all() and (
+        runs.first_update_s < runs.wall_s
+    ).all()
     for col in (
         "git_commit",
         "versions",

@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -24,6 +25,7 @@ app = typer.Typer(
     help="Benchmark suite for value expansion methods in model-based RL.",
 )
 
+_LOADED = time.perf_counter()
 DEFAULT_CACHE = Path(
     os.environ.get("VEBENCH_JAX_CACHE", Path.home() / ".cache" / "vebench" / "jax")
 )
@@ -72,6 +74,17 @@ def write_failed(exc: OSError) -> None:
         err=True,
     )
     raise typer.Exit(outputs.WRITE_ERROR_EXIT)
+
+
+def process_age_s() -> float:
+    """Seconds since this process started (Linux /proc; elsewhere since this module loaded),
+    so that start-up figures count the interpreter's and the imports' time."""
+    try:
+        ticks = int(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        return uptime - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return time.perf_counter() - _LOADED
 
 
 def enable_compilation_cache(cache_dir: Path | None) -> None:
@@ -157,6 +170,7 @@ def train_cli(
         err=True,
     )
     on_sigterm_interrupt()
+    started = process_age_s()
     try:
         rows = train_and_record(spec, seed_list, out, progress)
     except KeyboardInterrupt as exc:
@@ -177,6 +191,11 @@ def train_cli(
         typer.echo(
             f"run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
             f"wall {row['wall_s']:.0f}s"
+        )
+    if rows and rows[0].get("first_update_s") is not None:
+        typer.echo(
+            f"first update {started + rows[0]['first_update_s']:.1f}s after the command started "
+            f"(compile {rows[0]['compile_s']:.1f}s)"
         )
     typer.echo(f"results: {out / 'runs.csv'} and {out / 'metrics.csv'}")
     if any(r["status"] == "failed" for r in rows):
@@ -226,6 +245,13 @@ def run_cli(
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="print the plan, write nothing")
     ] = False,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            help="seed groups trained at once, each in its own process (default: the cores, "
+            "as far as the memory holds them)"
+        ),
+    ] = None,
     cache_dir: Annotated[Path | None, typer.Option(help="JAX compilation cache")] = DEFAULT_CACHE,
 ) -> None:
     """Run every run of SUITE at SCALE not yet done in OUT (run again to resume).
@@ -245,6 +271,8 @@ def run_cli(
             chosen = chosen.only(suites.parse_only(only))
     except suites.SuiteError as exc:
         fail(str(exc))
+    if jobs is not None and not 1 <= jobs <= runner.MAX_JOBS:
+        fail(f"bad --jobs {jobs}; allowed: an integer from 1 to {runner.MAX_JOBS}")
     out = out if out is not None else Path("results") / loaded.name / scale
     from vebench import results
 
@@ -257,9 +285,10 @@ def run_cli(
         return
     enable_compilation_cache(cache_dir)
     echo = lambda line: typer.echo(line, err=True)  # noqa: E731
+    jobs = runner.default_jobs(plans) if jobs is None else jobs
     on_sigterm_interrupt()
     try:
-        summary = runner.run_scale(chosen, out, echo, store)
+        summary = runner.run_scale(chosen, out, echo, store, jobs=jobs, cache_dir=cache_dir)
     except KeyboardInterrupt as exc:
         interrupted(exc, "the runs written so far are kept; run the same command again to resume")
     except outputs.WriteError as exc:
@@ -298,12 +327,29 @@ def report_cli(
     out: Annotated[
         Path | None, typer.Option(help="report directory (default reports/NAME)")
     ] = None,
+    readme: Annotated[
+        Path | None,
+        typer.Option(
+            help="also rewrite this README's results block (claims table, main figure) from "
+            "the report; --out must then be relative to the README's folder"
+        ),
+    ] = None,
 ) -> None:
     """Write the report of RESULTS_DIR: figures (PNG), tables (CSV, Markdown), one HTML page."""
     _results_dir(results_dir)
     out = out if out is not None else _default_report_dir(results_dir)
     check_output(out, "--out", REPORT_BYTES)
     from vebench.report import data, write
+    from vebench.report import readme as readme_block
+
+    if readme is not None:
+        try:
+            readme_block.current_block(readme.read_text())
+        except OSError as exc:
+            fail(f"--readme {str(readme)!r}: {exc.strerror}; allowed: a readable README file")
+        except readme_block.ReadmeError as exc:
+            fail(f"--readme {str(readme)!r}: {exc}")
+        check_output(readme, "--readme", 100_000, file=True)
 
     res = data.load(results_dir)
     rep = write.build(res, str(results_dir))
@@ -328,6 +374,15 @@ def report_cli(
                     f"{head}, n = {row.n} seeds ({row.cells}; {row.diverged} diverged runs): "
                     f"{row.reason}"
                 )
+    if readme is not None:
+        from vebench import results
+
+        text = readme_block.updated(readme.read_text(), Path(os.path.relpath(out, readme.parent)))
+        try:
+            results.atomic_write(readme, text)
+        except outputs.WriteError as exc:
+            write_failed(exc)
+        typer.echo(f"README results block: {readme}")
     typer.echo(f"report: {page}")
 
 

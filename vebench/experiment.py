@@ -81,9 +81,11 @@ def run_rows(
     prov: dict,
     error: str | None = None,
     tags: dict | None = None,
+    first_update_s: float = float("nan"),
 ) -> list[dict]:
     """One runs-table row per seed: spec, seed, status, provenance, wall times and `tags` (the
-    suite and scale that asked for the run; empty strings for `vebench train`)."""
+    suite and scale that asked for the run; empty strings for `vebench train`).
+    first_update_s: seconds from the start of the group's training to its first update."""
     rows = []
     for j, seed in enumerate(seeds):
         row = {
@@ -116,6 +118,7 @@ def run_rows(
                     diverged_at if diverged_at is not None else result.metrics["env_steps"][-1, j]
                 ),
                 compile_s=result.compile_s,
+                first_update_s=first_update_s,
                 **{f"{phase}_s": t for phase, t in result.phase_s.items()},
             )
         rows.append(row)
@@ -138,7 +141,9 @@ def train_and_record(
     prov = results.provenance()  # the code that runs is the code at the start
     started, t0 = _now(), time.perf_counter()
     try:
-        result = make_train(spec).train(seeds, on_interval)
+        trainer = make_train(spec)
+        t_train = time.perf_counter()
+        result = trainer.train(seeds, on_interval)
     except KeyboardInterrupt:
         raise
     except Exception as exc:  # a failed run is a result, recorded with its error
@@ -157,7 +162,14 @@ def train_and_record(
         results.consolidate(out)
         return rows
     rows = run_rows(
-        spec, seeds, result, started=started, wall_s=time.perf_counter() - t0, prov=prov, tags=tags
+        spec,
+        seeds,
+        result,
+        started=started,
+        wall_s=time.perf_counter() - t0,
+        prov=prov,
+        tags=tags,
+        first_update_s=t_train - t0 + result.first_update_s,
     )
     metrics = tidy_metrics(result, [r["run_id"] for r in rows])
     for row in rows:

@@ -10,17 +10,31 @@ group (a kill between the writes of its runs, or a suite whose seed list grew) i
 full into DIR/.staging/, and only its missing runs are copied into DIR, byte for byte. Its done
 runs are never rewritten. The numbers of every run then equal those of an uninterrupted run.
 One runner at a time per DIR (DIR/.staging is its scratch space, cleared when it starts).
+
+With `jobs` > 1 the runner trains that many seed groups at once, each in its own worker process
+(spawned: a fresh JAX per worker, the same XLA settings, so the same numbers as one at a time)
+into its own DIR/.staging/<group>/; the runner alone writes DIR, copying each finished group's
+runs in as it arrives. The default is what the machine holds (`default_jobs`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import functools
+import multiprocessing
+import os
+import queue
 import shutil
+import signal
+import threading
 import time
 from collections.abc import Callable
+from concurrent import futures
 from pathlib import Path
 
 from vebench import results
+from vebench.spec import RunSpec
 from vebench.suite import Scale, SeedGroup
 
 DONE = ("complete", "diverged")
@@ -114,18 +128,27 @@ def _duration(seconds: float) -> str:
     return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s" if m else f"{s}s"
 
 
-def _train_group(p: GroupPlan, out: Path, on_interval, suite: str, scale: str) -> list[dict]:
-    """Train `p`'s group; record its runs in `todo` in `out`, tagged with the suite and scale.
-    Returns their rows."""
+def _record_group(p: GroupPlan, out: Path, on_interval, tags: dict) -> list[dict]:
+    """Train `p`'s group and record its runs in `todo` in `out` (through DIR/.staging/ when
+    some of its runs are done). Returns their rows."""
     from vebench.experiment import train_and_record
 
     g = p.group
-    tags = {"suite": suite, "scale": scale}
     if not p.done:
         return train_and_record(g.spec, list(g.seeds), out, on_interval, tags)
-    staging = out / ".staging" / g.run_ids()[0]
-    shutil.rmtree(staging, ignore_errors=True)
+    staging = _staging(out, p)
     rows = train_and_record(g.spec, list(g.seeds), staging, on_interval, tags)
+    return _adopt(p, staging, out, rows)
+
+
+def _staging(out: Path, p: GroupPlan) -> Path:
+    staging = out / ".staging" / p.group.run_ids()[0]
+    shutil.rmtree(staging, ignore_errors=True)
+    return staging
+
+
+def _adopt(p: GroupPlan, staging: Path, out: Path, rows: list[dict]) -> list[dict]:
+    """Copy the runs of `rows` in `p.todo` from `staging` into `out`; returns their rows."""
     keep = [r for r in rows if r["seed"] in p.todo]
     for row in keep:
         results.copy_run(staging, out, row["run_id"])
@@ -134,14 +157,117 @@ def _train_group(p: GroupPlan, out: Path, on_interval, suite: str, scale: str) -
     return keep
 
 
+def _interval_line(spec, k: int, row: dict) -> str:
+    returns = ", ".join(f"{r:.1f}" for r in row["eval_return"])
+    return (
+        f"  interval {k + 1}/{spec.evals}: env steps {int(row['env_steps'][0])}, "
+        f"eval return [{returns}], {row['time_train_s'][0]:.1f}s"
+    )
+
+
+_PROGRESS = None  # in a worker: the queue its progress lines go to (set by `_start_worker`)
+
+
+def _start_worker(progress) -> None:
+    """Worker initialiser: keep the runner's progress queue; on Linux, have the kernel kill
+    this worker when the runner dies (even by SIGKILL), so no orphan trains on into a staging
+    directory the next runner clears."""
+    global _PROGRESS
+    _PROGRESS = progress
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass  # not Linux: a killed runner's workers end when their current group ends
+    if os.getppid() == 1:  # the runner died before the line above ran
+        os._exit(1)
+
+
+def _worker(spec_dict: dict, seeds: list, staging: str, tags: dict, label: str, cache):
+    """In a worker process: train one group into `staging`; progress lines go to the runner."""
+    from vebench.cli import enable_compilation_cache
+    from vebench.experiment import train_and_record
+    from vebench.spec import RunSpec
+
+    enable_compilation_cache(Path(cache) if cache else None)
+    spec = RunSpec.from_dict(spec_dict)
+
+    def on_interval(k: int, row: dict) -> None:
+        _PROGRESS.put(f"  [{label}]{_interval_line(spec, k, row)[1:]}")
+
+    return train_and_record(spec, seeds, Path(staging), on_interval, tags)
+
+
+# Resident memory of a worker besides its training state: the interpreter, jax, brax and the
+# compiled programs (measured: 0.8 GB for SAC on InvertedPendulum, 3 seeds).
+WORKER_BASE_BYTES = 1_000_000_000
+STATE_COPIES = 3  # the state, the program's output and XLA's temporaries
+
+
+MAX_JOBS = 1024
+# The spec fields that decide the size of a train state (the horizon, expansion and learning
+# rates do not).
+STATE_SIZE_FIELDS = (
+    "env", "variant", "backend", "model", "steps", "num_envs", "min_replay", "replay_size",
+    "hidden", "model_hidden", "ensemble_size",
+)  # fmt: skip
+
+
+@functools.lru_cache(maxsize=64)
+def _state_bytes(spec, seeds: int) -> int:
+    import jax
+
+    from vebench.programs import RunPrograms
+
+    programs = RunPrograms(spec)
+    keys = jax.ShapeDtypeStruct((seeds, 2), jax.numpy.uint32)
+    state = jax.eval_shape(jax.vmap(programs.init), keys)
+    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
+
+
+def group_memory_bytes(p: GroupPlan) -> int:
+    """Estimated peak resident memory of training `p`'s group in a worker: the train state's
+    bytes (from its abstract shapes, nothing allocated) times `STATE_COPIES`, plus a worker's
+    base. Groups whose specs agree on `STATE_SIZE_FIELDS` share one estimate."""
+    spec = p.group.spec.resolve()
+    key = dataclasses.replace(RunSpec(), **{f: getattr(spec, f) for f in STATE_SIZE_FIELDS})
+    return WORKER_BASE_BYTES + STATE_COPIES * _state_bytes(key, len(p.group.seeds))
+
+
+def available_memory_bytes() -> int:
+    """MemAvailable of /proc/meminfo (Linux); elsewhere the physical memory."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def default_jobs(plans: list[GroupPlan]) -> int:
+    """Seed groups at once: the usable cores, as far as the memory holds the largest group."""
+    todo = [p for p in plans if p.todo]
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if not todo:
+        return 1
+    largest = max(group_memory_bytes(p) for p in todo)
+    return max(1, min(cores or 1, len(todo), available_memory_bytes() // largest))
+
+
 def run_scale(
     scale: Scale,
     out: Path,
     echo: Callable[[str], None],
     store: results.StoreContents | None = None,
+    jobs: int = 1,
+    cache_dir: Path | None = None,
 ) -> Summary:
-    """Train every run of `scale` not done in `out`, with progress through `echo`. `store`: the
-    store's contents when the caller has read them already (each read checks every file)."""
+    """Train every run of `scale` not done in `out`, `jobs` seed groups at once, with progress
+    through `echo`. `store`: the store's contents when the caller has read them already (each
+    read checks every file). `cache_dir`: the workers' JAX compilation cache (jobs > 1)."""
     out = Path(out)
     shutil.rmtree(out / ".staging", ignore_errors=True)  # a killed runner's leftovers
     store = results.read_store(out) if store is None else store
@@ -152,11 +278,14 @@ def run_scale(
     echo(
         f"suite {scale.suite}, scale {scale.name}: {scale.runs} runs in {len(plans)} seed "
         f"groups; {summary.skipped} done in {out}, {total} to train"
+        + (f"; {jobs} groups at once" if jobs > 1 else "")
     )
     for damage in store.damaged:
         echo(f"  {damage.line()}: it is trained again if it belongs to this scale")
     t0, finished = time.perf_counter(), 0
-    for i, p in todo:
+    tags = {"suite": scale.suite, "scale": scale.name}
+
+    def started(i: int, p: GroupPlan) -> None:
         elapsed = time.perf_counter() - t0
         eta = _duration(elapsed / finished * (total - finished)) if finished else "-"
         echo(
@@ -164,14 +293,9 @@ def run_scale(
             f"{_seeds(p.todo)} | elapsed {_duration(elapsed)} | ETA {eta}"
         )
 
-        def on_interval(k: int, row: dict, spec=p.group.spec) -> None:
-            returns = ", ".join(f"{r:.1f}" for r in row["eval_return"])
-            echo(
-                f"  interval {k + 1}/{spec.evals}: env steps {int(row['env_steps'][0])}, "
-                f"eval return [{returns}], {row['time_train_s'][0]:.1f}s"
-            )
-
-        for row in _train_group(p, out, on_interval, scale.suite, scale.name):
+    def recorded(rows: list[dict]) -> None:
+        nonlocal finished
+        for row in rows:
             setattr(summary, row["status"], getattr(summary, row["status"]) + 1)
             detail = (
                 row["error"].splitlines()[0]
@@ -182,8 +306,90 @@ def run_scale(
                 f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
                 f"wall {row['wall_s']:.0f}s"
             )
-        finished += len(p.todo)
+        finished += len(rows)
+
+    if jobs <= 1:
+        for i, p in todo:
+            started(i, p)
+            spec = p.group.spec
+            recorded(
+                _record_group(p, out, lambda k, row, s=spec: echo(_interval_line(s, k, row)), tags)
+            )
+    else:
+        # Runs of a group whose worker died are counted failed (exit status 1), not recorded.
+        summary.failed += _run_parallel(todo, out, jobs, tags, cache_dir, echo, started, recorded)
     if out.is_dir():
         results.consolidate(out)
     echo(f"[runs {finished}/{total}] finished in {_duration(time.perf_counter() - t0)}")
     return summary
+
+
+def _run_parallel(todo, out: Path, jobs: int, tags, cache_dir, echo, started, recorded) -> int:
+    """`todo`'s groups in a pool of `jobs` spawned workers, each into its own staging directory;
+    each finished group's runs are copied into `out` here, in the order the groups finish.
+    Returns the number of runs lost to workers that died."""
+    context = multiprocessing.get_context("spawn")
+    lines = context.Queue()
+    stop = threading.Event()
+
+    def forward() -> None:  # workers' progress lines, echoed from this process
+        while not stop.is_set():
+            try:
+                echo(lines.get(timeout=0.2))
+            except queue.Empty:
+                continue
+
+    printer = threading.Thread(target=forward, daemon=True)
+    printer.start()
+    pool = futures.ProcessPoolExecutor(
+        jobs, mp_context=context, initializer=_start_worker, initargs=(lines,)
+    )
+    lost: list[int] = []
+    try:
+        pending = {}
+        for i, p in todo:
+            staging = _staging(out, p)
+            label = f"group {i}"
+            fut = pool.submit(
+                _worker,
+                p.group.spec.to_dict(),
+                list(p.group.seeds),
+                str(staging),
+                tags,
+                label,
+                str(cache_dir) if cache_dir else None,
+            )
+            pending[fut] = (i, p, staging)
+        queued = list(pending.items())
+        for _fut, (i, p, _) in queued[:jobs]:
+            started(i, p)
+        announced = jobs
+        for fut in futures.as_completed(pending):
+            i, p, staging = pending[fut]
+            try:
+                rows = fut.result()
+            except futures.process.BrokenProcessPool:
+                echo(
+                    f"  group {i}: its worker died (killed, or out of memory: try fewer --jobs);"
+                    " nothing of it was recorded; run the same command again to train it"
+                )
+                lost.append(len(p.todo))
+                continue
+            recorded(_adopt(p, staging, out, rows))
+            if announced < len(queued):
+                started(*queued[announced][1][:2])
+                announced += 1
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        # Interrupted: end the workers now (Python 3.11's pool has no public way to).
+        for proc in list((getattr(pool, "_processes", None) or {}).values()):
+            proc.terminate()
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+        stop.set()
+        printer.join()
+        with contextlib.suppress(queue.Empty, OSError, ValueError):
+            while True:  # lines that arrived after the printer's last look
+                echo(lines.get_nowait())
+    return sum(lost)

@@ -79,7 +79,7 @@ class RunSpec:
     replay_size: int = 1_000_000
     evals: int = 10  # evaluation points over the run
     eval_episodes: int = 128  # parallel evaluation episodes
-    profile_phases: bool = True  # time collection / model fitting / updates apart
+    profile_phases: bool = False  # time collection / model fitting / updates apart (costs compiles)
     # Agent.
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4

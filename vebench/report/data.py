@@ -31,6 +31,7 @@ OPTIONAL_COLUMNS = {
     "suite": "unknown",
     "scale": "unknown",
     "compile_s": np.nan,
+    "first_update_s": np.nan,
     "env_steps": np.nan,
     "program_seeds": "",
     "error": "",
