@@ -244,6 +244,11 @@ def test_default_jobs_is_bounded_by_cores_and_memory(tiny, tmp_path, monkeypatch
     assert runner.default_jobs(plans) == 1  # room for one
     monkeypatch.setattr(runner, "available_memory_bytes", lambda: need // 2)
     assert runner.default_jobs(plans) == 1  # never zero
+    # Every kind of group (models, Hopper, target analysis) has an estimate.
+    smoke = runner.plan(suites.load("smoke").scale("smoke"), tmp_path)
+    monkeypatch.setattr(runner, "available_memory_bytes", lambda: 10**12)
+    assert runner.default_jobs(smoke) == min(8, len(smoke))  # no more than its groups
+    assert all(runner.group_memory_bytes(p) > runner.WORKER_BASE_BYTES for p in smoke)
 
 
 def test_a_run_that_raises_is_recorded_failed_and_retried(tiny, tmp_path, monkeypatch):

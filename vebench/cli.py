@@ -377,7 +377,8 @@ def report_cli(
     if readme is not None:
         from vebench import results
 
-        text = readme_block.updated(readme.read_text(), Path(os.path.relpath(out, readme.parent)))
+        relative = Path(os.path.relpath(out, readme.parent))
+        text = readme_block.updated(readme.read_text(), relative, readme.parent)
         try:
             results.atomic_write(readme, text)
         except outputs.WriteError as exc:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
 import multiprocessing
 import os
 import queue
@@ -215,25 +214,30 @@ STATE_SIZE_FIELDS = (
 )  # fmt: skip
 
 
-@functools.lru_cache(maxsize=64)
-def _state_bytes(spec, seeds: int) -> int:
+_STATE_BYTES: dict[tuple, int] = {}  # (STATE_SIZE_FIELDS values, seeds) -> bytes
+
+
+def _state_bytes(spec: RunSpec, seeds: int) -> int:
+    """Bytes of the train state of `seeds` seeds of `spec`, from its abstract shapes."""
     import jax
 
     from vebench.programs import RunPrograms
 
-    programs = RunPrograms(spec)
-    keys = jax.ShapeDtypeStruct((seeds, 2), jax.numpy.uint32)
-    state = jax.eval_shape(jax.vmap(programs.init), keys)
-    return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
+    spec = spec.resolve()
+    key = (tuple(getattr(spec, f) for f in STATE_SIZE_FIELDS), seeds)
+    if key not in _STATE_BYTES:
+        programs = RunPrograms(spec)
+        keys = jax.ShapeDtypeStruct((seeds, 2), jax.numpy.uint32)
+        state = jax.eval_shape(jax.vmap(programs.init), keys)
+        _STATE_BYTES[key] = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
+    return _STATE_BYTES[key]
 
 
 def group_memory_bytes(p: GroupPlan) -> int:
     """Estimated peak resident memory of training `p`'s group in a worker: the train state's
     bytes (from its abstract shapes, nothing allocated) times `STATE_COPIES`, plus a worker's
     base. Groups whose specs agree on `STATE_SIZE_FIELDS` share one estimate."""
-    spec = p.group.spec.resolve()
-    key = dataclasses.replace(RunSpec(), **{f: getattr(spec, f) for f in STATE_SIZE_FIELDS})
-    return WORKER_BASE_BYTES + STATE_COPIES * _state_bytes(key, len(p.group.seeds))
+    return WORKER_BASE_BYTES + STATE_COPIES * _state_bytes(p.group.spec, len(p.group.seeds))
 
 
 def available_memory_bytes() -> int:
