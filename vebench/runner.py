@@ -33,7 +33,6 @@ from concurrent import futures
 from pathlib import Path
 
 from vebench import results
-from vebench.spec import RunSpec
 from vebench.suite import Scale, SeedGroup
 
 DONE = ("complete", "diverged")
@@ -199,45 +198,23 @@ def _worker(spec_dict: dict, seeds: list, staging: str, tags: dict, label: str, 
     return train_and_record(spec, seeds, Path(staging), on_interval, tags)
 
 
-# Resident memory of a worker besides its training state: the interpreter, jax, brax and the
-# compiled programs (measured: 0.8 GB for SAC on InvertedPendulum, 3 seeds).
+# Resident memory of a worker besides its replay: the interpreter, jax, brax, the networks and
+# the compiled programs (measured: 0.8 GB for SAC on InvertedPendulum, 3 seeds).
 WORKER_BASE_BYTES = 1_000_000_000
 STATE_COPIES = 3  # the state, the program's output and XLA's temporaries
-
-
+# A stored transition of the largest environment (Walker2d, HalfCheetah: obs and next obs 17,
+# q, qd, next q, next qd 9 each, action 6, reward, flags, log-prob: 80 float32), rounded up.
+TRANSITION_BYTES = 128 * 4
 MAX_JOBS = 1024
-# The spec fields that decide the size of a train state (the horizon, expansion and learning
-# rates do not).
-STATE_SIZE_FIELDS = (
-    "env", "variant", "backend", "model", "steps", "num_envs", "min_replay", "replay_size",
-    "hidden", "model_hidden", "ensemble_size",
-)  # fmt: skip
-
-
-_STATE_BYTES: dict[tuple, int] = {}  # (STATE_SIZE_FIELDS values, seeds) -> bytes
-
-
-def _state_bytes(spec: RunSpec, seeds: int) -> int:
-    """Bytes of the train state of `seeds` seeds of `spec`, from its abstract shapes."""
-    import jax
-
-    from vebench.programs import RunPrograms
-
-    spec = spec.resolve()
-    key = (tuple(getattr(spec, f) for f in STATE_SIZE_FIELDS), seeds)
-    if key not in _STATE_BYTES:
-        programs = RunPrograms(spec)
-        keys = jax.ShapeDtypeStruct((seeds, 2), jax.numpy.uint32)
-        state = jax.eval_shape(jax.vmap(programs.init), keys)
-        _STATE_BYTES[key] = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(state))
-    return _STATE_BYTES[key]
 
 
 def group_memory_bytes(p: GroupPlan) -> int:
-    """Estimated peak resident memory of training `p`'s group in a worker: the train state's
-    bytes (from its abstract shapes, nothing allocated) times `STATE_COPIES`, plus a worker's
-    base. Groups whose specs agree on `STATE_SIZE_FIELDS` share one estimate."""
-    return WORKER_BASE_BYTES + STATE_COPIES * _state_bytes(p.group.spec, len(p.group.seeds))
+    """Estimated peak resident memory of training `p`'s group in a worker: its replays
+    (`TRANSITION_BYTES` per transition, per seed) times `STATE_COPIES`, plus a worker's base.
+    Computed from the spec alone (building the programs to measure costs seconds per kind)."""
+    spec = p.group.spec.resolve()
+    transitions = spec.budget().replay_rows * spec.num_envs * len(p.group.seeds)
+    return WORKER_BASE_BYTES + STATE_COPIES * transitions * TRANSITION_BYTES
 
 
 def available_memory_bytes() -> int:
