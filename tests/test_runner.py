@@ -110,14 +110,22 @@ def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
     assert not out.exists() and not cache.exists()
 
 
-def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, tmp_path):
-    cache, ref, out = tmp_path / "cache", tmp_path / "ref", tmp_path / "out"
+@pytest.fixture(scope="module")
+def reference(tiny, tmp_path_factory):
+    """(store, compilation cache) of one uninterrupted `--jobs 1` run of the tiny suite."""
+    root = tmp_path_factory.mktemp("reference")
+    ref, cache = root / "ref", root / "cache"
     done = subprocess.run(
         vebench_run(tiny, ref, cache), capture_output=True, text=True, timeout=900
     )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
     assert "[runs 2/4] group 2/2: sac-retrace H=2" in done.stderr and "ETA" in done.stderr
+    return ref, cache
+
+
+def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, reference, tmp_path):
+    (ref, cache), out = reference, tmp_path / "out"
 
     # Kill -9 as soon as the first run is recorded, then run the same command again.
     proc = subprocess.Popen(
@@ -174,21 +182,16 @@ def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, tmp_pat
     assert_same_results(part, ref)
 
 
-def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, tmp_path):
+def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, reference, tmp_path):
     """`--jobs 2` trains both groups at once in worker processes: the same runs, statuses and
     metric values (bit for bit) as `--jobs 1`, nothing left in staging, each worker's progress
     echoed under its group's label."""
-    cache = tmp_path / "cache"
-    one, two = tmp_path / "one", tmp_path / "two"
-    for out, jobs in ((one, "1"), (two, "2")):
-        done = subprocess.run(
-            vebench_run(tiny, out, cache, "--jobs", jobs),
-            capture_output=True,
-            text=True,
-            timeout=900,
-        )
-        assert done.returncode == 0, done.stderr[-3000:]
-        assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
+    (one, cache), two = reference, tmp_path / "two"
+    done = subprocess.run(
+        vebench_run(tiny, two, cache, "--jobs", "2"), capture_output=True, text=True, timeout=900
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
     assert "2 groups at once" in done.stderr and "[group 2] interval 2/2" in done.stderr
     assert not list((two / ".staging").glob("*"))
     assert_same_results(two, one)
@@ -221,6 +224,28 @@ def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, t
     )
     assert again.returncode == 0, again.stderr[-3000:]
     assert_same_results(killed, one)
+
+    # SIGTERM (what schedulers send): the runner ends its workers and exits 143 promptly.
+    termed = tmp_path / "termed"
+    proc = subprocess.Popen(
+        vebench_run(tiny, termed, cache, "--jobs", "2"),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    while not list((termed / ".staging").glob("*/runs")) and proc.poll() is None:
+        assert time.monotonic() < deadline + 600
+        time.sleep(0.01)
+    workers = subprocess.run(
+        ["pgrep", "-P", str(proc.pid)], capture_output=True, text=True
+    ).stdout.split()
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 143
+    assert "interrupted (SIGTERM)" in proc.stderr.read()
+    deadline = time.monotonic() + 30
+    while any(Path(f"/proc/{w}").exists() for w in workers):
+        assert time.monotonic() < deadline, "a worker outlived SIGTERM"
+        time.sleep(0.1)
 
 
 @pytest.mark.parametrize("jobs", ["0", "-1", "1025", "two"])

@@ -361,10 +361,11 @@ def _run_parallel(todo, out: Path, jobs: int, tags, cache_dir, echo, started, re
                 started(*queued[announced][1][:2])
                 announced += 1
     except BaseException:
-        pool.shutdown(wait=False, cancel_futures=True)
-        # Interrupted: end the workers now (Python 3.11's pool has no public way to).
+        # Interrupted: end the workers now (Python 3.11's pool has no public way to; its
+        # shutdown forgets them, so they are taken first), then let the pool see them gone.
         for proc in list((getattr(pool, "_processes", None) or {}).values()):
             proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
