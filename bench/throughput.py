@@ -224,7 +224,7 @@ evals = 2
 discount = [0.9, 0.95]
 [[methods]]
 expansion = "none"
-[scales.bench]
+[scales.smoke]
 """
 
 
@@ -235,7 +235,7 @@ def jobs_scaling() -> dict:
         tmp = Path(tmp)
         suite = tmp / "jobs.toml"
         suite.write_text(JOBS_SUITE)
-        base = [VEBENCH, "run", str(suite), "--scale", "bench", "--cache-dir", str(tmp / "c")]
+        base = [VEBENCH, "run", str(suite), "--scale", "smoke", "--cache-dir", str(tmp / "c")]
         timed_command(base + ["--out", str(tmp / "warmup"), "--jobs", "1"])
         one = timed_command(base + ["--out", str(tmp / "one"), "--jobs", "1"])
         two = timed_command(base + ["--out", str(tmp / "two"), "--jobs", "2"])
