@@ -36,12 +36,12 @@ import jax
 import jax.numpy as jnp
 
 from vebench.model_schedule import MODEL_SCHEDULES, run_minibatches
-from vebench.report.timetable import paper_times
+from vebench.report.data import ROW_LABEL
+from vebench.report.timetable import PAPER_ENV, paper_times
 from vebench.spec import RunSpec
 from vebench.train import make_train
 
 VEBENCH = str(Path(sys.executable).parent / "vebench")
-PAPER_ENV = {"inverted_pendulum": "InvertedPendulum", "hopper": "Hopper+Walker2d"}
 PAPER_CONFIG = {"CE H=5 oracle": "SAC-CE", "AE H=5 oracle": "SAC-AE", "Retrace H=5": "Retrace"}
 
 CONFIGS = [
@@ -242,14 +242,7 @@ def jobs_scaling() -> dict:
     return {"jobs1_s": one, "jobs2_s": two, "speedup": one / two}
 
 
-METHOD_LABEL = {
-    ("none", "none"): "SAC",
-    ("critic", "oracle"): "CE oracle",
-    ("critic", "learned"): "CE learned",
-    ("actor", "oracle"): "AE oracle",
-    ("actor", "learned"): "AE learned",
-    ("retrace", "none"): "Retrace",
-}
+METHOD_LABEL = {("none", "none"): "SAC", **ROW_LABEL}  # the report's row names
 HORIZONS = (1, 3, 5, 10, 20, 30)
 
 

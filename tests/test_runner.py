@@ -182,6 +182,24 @@ def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, referen
     assert_same_results(part, ref)
 
 
+def start_until_staged(cmd: list[str], out: Path) -> tuple[subprocess.Popen, list[str]]:
+    """Start `cmd`; return it and its child processes once a worker has staged a run."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 600
+    while not list((out / ".staging").glob("*/runs")) and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
+    return proc, children.stdout.split()
+
+
+def assert_gone(pids: list[str], what: str) -> None:
+    deadline = time.monotonic() + 30
+    while any(Path(f"/proc/{p}").exists() for p in pids):
+        assert time.monotonic() < deadline, f"a worker outlived {what}"
+        time.sleep(0.1)
+
+
 def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, reference, tmp_path):
     """`--jobs 2` trains both groups at once in worker processes: the same runs, statuses and
     metric values (bit for bit) as `--jobs 1`, nothing left in staging, each worker's progress
@@ -199,26 +217,11 @@ def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, r
     # SIGKILL the runner while its workers train: the workers die with it (no orphan writes
     # into staging), and the same command completes the store with the same numbers.
     killed = tmp_path / "killed"
-    proc = subprocess.Popen(
-        vebench_run(tiny, killed, cache, "--jobs", "2"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.monotonic() + 600
-    while not list((killed / ".staging").glob("*/runs")) and proc.poll() is None:
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
-    workers = subprocess.run(
-        ["pgrep", "-P", str(proc.pid)], capture_output=True, text=True
-    ).stdout.split()
+    proc, workers = start_until_staged(vebench_run(tiny, killed, cache, "--jobs", "2"), killed)
     assert workers
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    deadline = time.monotonic() + 30
-    while any(Path(f"/proc/{w}").exists() for w in workers):
-        assert time.monotonic() < deadline, "a worker outlived its runner"
-        time.sleep(0.1)
+    assert_gone(workers, "its runner")
     again = subprocess.run(
         vebench_run(tiny, killed, cache, "--jobs", "2"), capture_output=True, text=True, timeout=900
     )
@@ -227,25 +230,11 @@ def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, r
 
     # SIGTERM (what schedulers send): the runner ends its workers and exits 143 promptly.
     termed = tmp_path / "termed"
-    proc = subprocess.Popen(
-        vebench_run(tiny, termed, cache, "--jobs", "2"),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    while not list((termed / ".staging").glob("*/runs")) and proc.poll() is None:
-        assert time.monotonic() < deadline + 600
-        time.sleep(0.01)
-    workers = subprocess.run(
-        ["pgrep", "-P", str(proc.pid)], capture_output=True, text=True
-    ).stdout.split()
+    proc, workers = start_until_staged(vebench_run(tiny, termed, cache, "--jobs", "2"), termed)
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=60) == 143
     assert "interrupted (SIGTERM)" in proc.stderr.read()
-    deadline = time.monotonic() + 30
-    while any(Path(f"/proc/{w}").exists() for w in workers):
-        assert time.monotonic() < deadline, "a worker outlived SIGTERM"
-        time.sleep(0.1)
+    assert_gone(workers, "SIGTERM")
 
 
 @pytest.mark.parametrize("jobs", ["0", "-1", "1025", "two"])
