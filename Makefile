@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PEER_VENV := .venv-brax-peer
 
-.PHONY: run test lint test-fast bench bench-peer report clean
+.PHONY: run test test-slurm lint test-fast bench bench-peer report clean
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,9 +26,16 @@ report: $(STAMP)
 	$(BIN)/vebench report results/cpu --out reports/cpu --readme README.md
 
 # Lint and format checks (ruff, configured in pyproject.toml), then all tests, the slow learning
-# check included.
+# check and one real-Slurm test included (it starts a single-node Slurm here, as root, or is
+# skipped saying why); the real-Slurm tests of minutes are `make test-slurm`.
 test: lint
-	$(BIN)/python -m pytest -q -ra
+	$(BIN)/python -m pytest -q -ra -m "not cluster"
+
+# The real-Slurm tests of minutes: a scancel mid-run, a job at its time limit (checkpoint,
+# requeue, resume) and the smoke suite through Slurm, each compared with a local run (about
+# 12 minutes on 2 cores; `.ci/run` calls it).
+test-slurm: $(STAMP)
+	$(BIN)/python -m pytest -q -ra -s -m cluster tests/test_slurm.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -44,13 +51,15 @@ $(PEER_VENV)/.installed: bench/requirements-brax-peer.txt
 	touch $@
 
 # Throughput benchmark (prints its tables; about 30 minutes on 2 CPU cores): brax's own SAC
-# trainer beside it, start-up cold and warm, --jobs 1 vs 2, and the InvertedPendulum column's
-# measured and extrapolated time when a cpu-scale store is at results/cpu.
+# trainer beside it, start-up cold and warm, --jobs 1 vs 2, the InvertedPendulum column's
+# measured and extrapolated time when a cpu-scale store is at results/cpu, and the cost of
+# recording a group in a growing store (append vs rebuild, bench/store.py).
 BENCH_STORE := $(if $(wildcard results/cpu/runs.csv),--store results/cpu)
 bench: $(STAMP) $(PEER_VENV)/.installed
 	mkdir -p bench/results
 	$(PEER_VENV)/bin/python bench/brax_peer.py --seeds 0,1,2 --steps 10000 --json bench/results/brax_peer.json
 	$(BIN)/python bench/throughput.py --peer bench/results/brax_peer.json --startup --jobs-scaling $(BENCH_STORE)
+	$(BIN)/python bench/store.py
 
 clean:
 	rm -rf $(VENV) $(PEER_VENV) results/smoke bench/results reports/smoke  # never the committed stores

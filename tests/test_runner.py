@@ -9,82 +9,16 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
-import pandas as pd
 import pytest
+from tiny_suite import VEBENCH, assert_same_results, vebench_run
 from typer.testing import CliRunner
 
 from vebench import results, runner
 from vebench import suite as suites
 from vebench.cli import app
-
-VEBENCH = Path(sys.executable).parent / "vebench"
-
-TINY_SUITE = """
-description = "point mass, two seed groups of two seeds"
-seeds = 2
-[fixed]
-env = "point_mass"
-steps = 600
-min_replay = 256
-batch_size = 32
-evals = 2
-eval_episodes = 4
-hidden = [32, 32]
-profile_phases = false
-[grid]
-horizon = [0, 2]
-[[methods]]
-expansion = "retrace"
-[scales.smoke]
-"""
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    path = tmp_path_factory.mktemp("suite") / "tiny.toml"
-    path.write_text(TINY_SUITE)
-    return path
-
-
-def vebench_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
-    """`vebench run` of `suite`, one group at a time unless `extra` says otherwise."""
-    extra = extra if "--jobs" in extra else ("--jobs", "1", *extra)
-    return [
-        str(VEBENCH),
-        "run",
-        str(suite),
-        "--scale",
-        "smoke",
-        "--out",
-        str(out),
-        "--cache-dir",
-        str(cache),
-        *extra,
-    ]
-
-
-def assert_same_results(a: Path, b: Path) -> None:
-    """Same run ids, statuses and final returns; equal metric values (wall times aside); no row
-    twice; the consolidated tables agree with the per-run files."""
-    ra, rb = (results.load_runs(d).sort_values("run_id").reset_index(drop=True) for d in (a, b))
-    assert ra.run_id.is_unique and list(ra.run_id) == list(rb.run_id)
-    cols = ["run_id", "seed", "method", "horizon", "status", "final_return", "env_steps"]
-    pd.testing.assert_frame_equal(ra[cols], rb[cols], check_exact=True)
-    key = ["run_id", "metric", "env_step"]
-    ma, mb = (results.load_metrics(d) for d in (a, b))
-    ma, mb = (
-        m[~m.metric.str.startswith("time_")].sort_values(key).reset_index(drop=True)
-        for m in (ma, mb)
-    )
-    assert not ma.duplicated(key).any() and len(ma) > 0
-    pd.testing.assert_frame_equal(ma, mb, check_exact=True)
-    for d in (a, b):
-        assert sorted(results.read_table(d / "runs.csv").run_id) == sorted(ra.run_id)
-        assert len(results.read_table(d / "metrics.csv")) == len(results.load_metrics(d))
 
 
 def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
@@ -108,20 +42,6 @@ def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
     assert "[2/2] sac-retrace H=2 P=1 on point_mass, seeds 0,1: train seeds 0,1" in result.output
     assert "0 of 4 runs done, 4 to train" in result.output
     assert not out.exists() and not cache.exists()
-
-
-@pytest.fixture(scope="module")
-def reference(tiny, tmp_path_factory):
-    """(store, compilation cache) of one uninterrupted `--jobs 1` run of the tiny suite."""
-    root = tmp_path_factory.mktemp("reference")
-    ref, cache = root / "ref", root / "cache"
-    done = subprocess.run(
-        vebench_run(tiny, ref, cache), capture_output=True, text=True, timeout=900
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
-    assert "[runs 2/4] group 2/2: sac-retrace H=2" in done.stderr and "ETA" in done.stderr
-    return ref, cache
 
 
 def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, reference, tmp_path):
@@ -178,15 +98,41 @@ def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, referen
     assert fill.returncode == 0, fill.stderr[-3000:]
     assert "1 complete, 0 diverged, 0 failed, 3 skipped" in fill.stdout
     assert (part / "runs" / f"{kept}.json").read_bytes() == kept_bytes
-    assert not list((part / ".staging").glob("*"))
+    assert not list((part / ".work").glob("*"))
     assert_same_results(part, ref)
+
+
+def test_a_killed_group_resumes_from_its_checkpoint_with_the_numbers_of_an_uninterrupted_run(
+    tiny, reference, tmp_path
+):
+    """SIGKILL once the first group's checkpoint after interval 1 is saved: the same command
+    resumes that group from it (interval 1 is not trained again) and the store equals the
+    uninterrupted run's, bit for bit (wall times aside)."""
+    (ref, cache), out = reference, tmp_path / "out"
+    cmd = vebench_run(tiny, out, cache, "--checkpoint-every", "1")
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while not list((out / ".work").glob("*/checkpoint/1/_CHECKPOINT_METADATA")):
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not list((out / "runs").glob("*.json"))
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "group 1: resumed from its checkpoint (1 intervals)" in again.stderr
+    assert "interval 1/2" not in again.stderr.split("group 2/2")[0]  # not trained again
+    runs = results.load_runs(out)
+    assert sorted(runs.resumed_from_interval) == [0, 0, 1, 1]
+    assert_same_results(out, ref)
+    assert not list((out / ".work").glob("*"))  # checkpoints and claims cleared
 
 
 def start_until_staged(cmd: list[str], out: Path) -> tuple[subprocess.Popen, list[str]]:
     """Start `cmd`; return it and its child processes once a worker has staged a run."""
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 600
-    while not list((out / ".staging").glob("*/runs")) and proc.poll() is None:
+    while not list((out / ".work").glob("*/staging/runs")) and proc.poll() is None:
         assert time.monotonic() < deadline
         time.sleep(0.01)
     children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True)
@@ -211,7 +157,7 @@ def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, r
     assert done.returncode == 0, done.stderr[-3000:]
     assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
     assert "2 groups at once" in done.stderr and "[group 2] interval 2/2" in done.stderr
-    assert not list((two / ".staging").glob("*"))
+    assert not list((two / ".work").glob("*"))
     assert_same_results(two, one)
 
     # SIGKILL the runner while its workers train: the workers die with it (no orphan writes

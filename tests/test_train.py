@@ -222,3 +222,39 @@ def test_a_diverged_seed_stops_while_its_sibling_completes(tmp_path, monkeypatch
     assert set(stopped.env_step) == {first_update}
     assert set(stopped.metric) == {"eval_return", "diverged"}
     assert np.isfinite(stopped[stopped.metric == "eval_return"].value).all()
+
+
+def test_a_run_resumed_from_its_checkpoint_equals_an_uninterrupted_run(tmp_path):
+    """Critic expansion on the learned model (the ensemble's state is part of the checkpoint):
+    stopped after interval 2 of 4 (the checkpoint of interval 2 saved), resumed in a new
+    trainer, its metrics equal an uninterrupted run's bit for bit (wall times aside); a
+    checkpoint of another computation (fingerprint) is ignored."""
+    from vebench.checkpoint import TrainCheckpoint
+
+    spec = RunSpec(**{**TINY, "evals": 4, "expansion": "critic", "model": "learned", "horizon": 2})
+    full = make_train(spec).train([0, 1])
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_third(i, row):
+        if i == 2:
+            raise Stop
+
+    ckpt = TrainCheckpoint(tmp_path / "ckpt", every=1, fingerprint="group-a")
+    with pytest.raises(Stop):
+        make_train(spec).train([0, 1], stop_at_third, ckpt)
+    assert ckpt.saved_at == 2
+    resumed = make_train(spec).train([0, 1], None, TrainCheckpoint(tmp_path / "ckpt", 0, "group-a"))
+    assert resumed.resumed_from == 2
+    assert set(resumed.metrics) == set(full.metrics)
+    for name, values in full.metrics.items():
+        if not name.startswith("time_"):
+            np.testing.assert_array_equal(resumed.metrics[name], values, err_msg=name)
+    leaves = zip(
+        jax.tree.leaves(resumed.final_state), jax.tree.leaves(full.final_state), strict=True
+    )
+    assert all(np.array_equal(a, b, equal_nan=True) for a, b in leaves)
+    other = TrainCheckpoint(tmp_path / "ckpt", 0, "group-b")
+    assert other.restore(jax.eval_shape(lambda: full.final_state)) is None
+    assert not (tmp_path / "ckpt").exists()  # another computation's state is deleted

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -253,11 +254,38 @@ def run_cli(
         ),
     ] = None,
     cache_dir: Annotated[Path | None, typer.Option(help="JAX compilation cache")] = DEFAULT_CACHE,
+    checkpoint_every: Annotated[
+        int,
+        typer.Option(
+            help="log intervals between mid-run checkpoints (0: only at a scheduler's signal)"
+        ),
+    ] = 10,
+    executor: Annotated[
+        str, typer.Option(help="local (this machine) or slurm (one job per seed group)")
+    ] = "local",
+    partition: Annotated[str | None, typer.Option(help="slurm: the partition")] = None,
+    gpus_per_job: Annotated[int, typer.Option(help="slurm: GPUs of each job")] = 0,
+    cpus_per_job: Annotated[int | None, typer.Option(help="slurm: CPU cores of each job")] = None,
+    mem_gb: Annotated[
+        int | None, typer.Option(help="slurm: memory of each job (default: the estimate)")
+    ] = None,
+    max_jobs_in_flight: Annotated[
+        int, typer.Option(help="slurm: jobs of the array running at once")
+    ] = 64,
+    time_limit: Annotated[int, typer.Option(help="slurm: minutes per job before requeue")] = 1440,
+    signal_delay: Annotated[
+        int, typer.Option(help="slurm: seconds before the limit the job checkpoints")
+    ] = 90,
+    wait: Annotated[
+        bool, typer.Option("--wait", help="slurm: wait for the jobs, then print the summary")
+    ] = False,
 ) -> None:
     """Run every run of SUITE at SCALE not yet done in OUT (run again to resume).
 
     --only runs part of a scale (one environment, some methods, a cluster node's share); the
-    rest can be run later into the same OUT.
+    rest can be run later into the same OUT, also at the same time, from other processes or
+    nodes. --executor slurm submits one Slurm job per seed group instead (`vebench status OUT`
+    shows them); running the command again submits only what is neither done nor queued.
 
     Exit status: 0 if no run failed, 1 if any failed, 2 for bad input (nothing written).
     """
@@ -273,6 +301,20 @@ def run_cli(
         fail(str(exc))
     if jobs is not None and not 1 <= jobs <= runner.MAX_JOBS:
         fail(f"bad --jobs {jobs}; allowed: an integer from 1 to {runner.MAX_JOBS}")
+    check_slurm_options(
+        executor, locals(), gpus_per_job, cpus_per_job, mem_gb, max_jobs_in_flight, time_limit
+    )
+    if checkpoint_every < 0:
+        fail(f"bad --checkpoint-every {checkpoint_every}; allowed: 0 or more intervals")
+    if executor == "slurm" and jobs is not None:
+        fail("--jobs is for --executor local; allowed with slurm: --max-jobs-in-flight")
+    if executor == "slurm":
+        from vebench import slurm
+
+        try:
+            slurm.require_submitit()
+        except slurm.SlurmUnavailable as exc:
+            fail(str(exc))
     out = out if out is not None else Path("results") / loaded.name / scale
     from vebench import results
 
@@ -283,18 +325,113 @@ def run_cli(
     if dry_run:
         typer.echo(runner.format_plan(chosen, plans, out))
         return
+    source = str(Path(suite).resolve()) if suite.endswith(".toml") else suite
+    if executor == "slurm":
+        _submit(chosen, out, source, locals())
+        return
     enable_compilation_cache(cache_dir)
     echo = lambda line: typer.echo(line, err=True)  # noqa: E731
     jobs = runner.default_jobs(plans) if jobs is None else jobs
     on_sigterm_interrupt()
     try:
-        summary = runner.run_scale(chosen, out, echo, store, jobs=jobs, cache_dir=cache_dir)
+        summary = runner.run_scale(
+            chosen,
+            out,
+            echo,
+            store,
+            jobs=jobs,
+            cache_dir=cache_dir,
+            checkpoint_every=checkpoint_every,
+            suite_source=source,
+        )
     except KeyboardInterrupt as exc:
         interrupted(exc, "the runs written so far are kept; run the same command again to resume")
     except outputs.WriteError as exc:
         write_failed(exc)
     typer.echo(f"summary: {summary.line()}; results: {out / 'runs.csv'} and {out / 'metrics.csv'}")
     raise typer.Exit(summary.exit_code)
+
+
+SLURM_ONLY = ("partition", "gpus_per_job", "cpus_per_job", "mem_gb", "wait")
+SLURM_DEFAULTS = {"max_jobs_in_flight": 64, "time_limit": 1440, "signal_delay": 90}
+
+
+def check_slurm_options(executor: str, given: dict, gpus, cpus, mem, in_flight, limit) -> None:
+    """Refuse (exit 2) a bad --executor, a Slurm option without --executor slurm, and bad
+    Slurm values."""
+    if executor not in ("local", "slurm"):
+        fail(f"bad --executor {executor!r}; allowed: local, slurm")
+    if executor == "local":
+        for name in SLURM_ONLY:
+            if given[name] not in (None, 0, False):
+                fail(f"--{name.replace('_', '-')} needs --executor slurm")
+        for name, default in SLURM_DEFAULTS.items():
+            if given[name] != default:
+                fail(f"--{name.replace('_', '-')} needs --executor slurm")
+        return
+    for option, value, low in (
+        ("--gpus-per-job", gpus, 0),
+        ("--cpus-per-job", cpus, 1),
+        ("--mem-gb", mem, 1),
+        ("--max-jobs-in-flight", in_flight, 1),
+        ("--time-limit", limit, 1),
+        ("--signal-delay", given["signal_delay"], 0),
+    ):
+        if value is not None and value < low:
+            fail(f"bad {option} {value}; allowed: an integer of at least {low}")
+
+
+def _submit(scale, out: Path, source: str, given: dict) -> None:
+    """`vebench run --executor slurm`: submit, report, and with --wait wait and summarise."""
+    from vebench import slurm
+
+    options = slurm.SlurmOptions(
+        partition=given["partition"],
+        gpus_per_job=given["gpus_per_job"],
+        cpus_per_job=given["cpus_per_job"],
+        max_jobs_in_flight=given["max_jobs_in_flight"],
+        time_limit_min=given["time_limit"],
+        signal_delay_s=given["signal_delay"],
+        mem_gb=given["mem_gb"],
+        checkpoint_every=given["checkpoint_every"],
+        cache_dir=str(Path(given["cache_dir"]).resolve()) if given["cache_dir"] else None,
+    )
+    tags = {"suite": scale.suite, "scale": scale.name, "suite_source": source}
+    echo = lambda line: typer.echo(line, err=True)  # noqa: E731
+    try:
+        sub = slurm.submit_scale(scale, out, options, echo, tags)
+    except outputs.WriteError as exc:
+        write_failed(exc)
+    except subprocess.CalledProcessError as exc:
+        typer.echo(f"vebench: error: sbatch failed: {exc.stderr or exc}", err=True)
+        raise typer.Exit(1) from None
+    ids = sorted({jid.split("_")[0] for _, jid in sub.submitted})
+    typer.echo(
+        f"suite {scale.suite}, scale {scale.name}: {len(scale.groups)} seed groups; "
+        f"{sub.done} done, {len(sub.running_elsewhere)} training elsewhere, "
+        f"{len(sub.queued)} already queued or running, {len(sub.submitted)} submitted"
+        + (f" (job array {', '.join(ids)})" if ids else ""),
+        err=True,
+    )
+    for g, jid, state in sub.queued:
+        echo(f"  {g.label}: Slurm job {jid} is {state}; not submitted again")
+    if not given["wait"]:
+        typer.echo(f"status: vebench status {out}")
+        return
+    jobs = sub.submitted + [(g, jid) for g, jid, _ in sub.queued]
+    final = slurm.wait(out, jobs, echo)
+    from vebench import results, runner
+
+    plans = runner.plan(scale, out, results.read_store(out))
+    missing = sum(len(p.todo) for p in plans)
+    failed = [jid for jid, state in final.items() if state != "COMPLETED"]
+    typer.echo(
+        f"summary: {scale.runs - missing} of {scale.runs} runs done, {missing} not; "
+        f"jobs: {len(final) - len(failed)} completed"
+        + (f", {len(failed)} not ({', '.join(sorted(failed))})" if failed else "")
+        + f"; status: vebench status {out}"
+    )
+    raise typer.Exit(1 if missing or failed else 0)
 
 
 REPORT_BYTES = 20_000_000  # a report of the full grid: about 40 PNG figures and its tables
@@ -420,6 +557,21 @@ def time_table_cli(
     except outputs.WriteError as exc:
         write_failed(exc)
     typer.echo(f"csv: {csv}")
+
+
+@app.command("status")
+def status_cli(
+    results_dir: Annotated[Path, typer.Argument(help="results directory")],
+) -> None:
+    """Per suite and scale, the runs complete / diverged / running / queued / failed / missing
+    in RESULTS_DIR: from the store, the group claims of live writers and, for Slurm jobs it
+    submitted, the scheduler (job id and log of each failed job)."""
+    _results_dir(results_dir)
+    from vebench import results, status
+
+    statuses, note = status.store_status(results_dir)
+    damaged = len(results.read_store(results_dir).damaged)
+    typer.echo(status.format_status(results_dir, statuses, note, damaged))
 
 
 @app.command("verify")

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 
 from vebench import results
+from vebench.checkpoint import TrainCheckpoint
 from vebench.spec import RunSpec, run_id
 from vebench.train import TrainResult, make_train
 
@@ -85,7 +86,8 @@ def run_rows(
 ) -> list[dict]:
     """One runs-table row per seed: spec, seed, status, provenance, wall times and `tags` (the
     suite and scale that asked for the run; empty strings for `vebench train`).
-    first_update_s: seconds from the start of the group's training to its first update."""
+    first_update_s: seconds from the start of the group's training to its first update;
+    `resumed_from_interval` in the row: the intervals restored from a checkpoint (0: none)."""
     rows = []
     for j, seed in enumerate(seeds):
         row = {
@@ -119,6 +121,7 @@ def run_rows(
                 ),
                 compile_s=result.compile_s,
                 first_update_s=first_update_s,
+                resumed_from_interval=result.resumed_from,
                 **{f"{phase}_s": t for phase, t in result.phase_s.items()},
             )
         rows.append(row)
@@ -131,8 +134,10 @@ def train_and_record(
     out: Path,
     on_interval: Callable[[int, dict], None] | None = None,
     tags: dict | None = None,
+    checkpoint: TrainCheckpoint | None = None,
 ) -> list[dict]:
-    """Train `seeds` of `spec` as one program and write every run to `out`.
+    """Train `seeds` of `spec` as one program and write every run to `out` (and append them
+    to its tables). `checkpoint`: resume from and save mid-run state (`Trainer.train`).
 
     A run that raises is recorded with status 'failed' and its error; nothing is re-raised
     except KeyboardInterrupt. Returns the rows written.
@@ -143,7 +148,7 @@ def train_and_record(
     try:
         trainer = make_train(spec)
         t_train = time.perf_counter()
-        result = trainer.train(seeds, on_interval)
+        result = trainer.train(seeds, on_interval, checkpoint)
     except KeyboardInterrupt:
         raise
     except Exception as exc:  # a failed run is a result, recorded with its error
@@ -159,7 +164,7 @@ def train_and_record(
         )
         for row in rows:
             results.write_run(out, row, pd.DataFrame(columns=list(results.METRIC_COLUMNS)))
-        results.consolidate(out)
+        results.consolidate(out, [r["run_id"] for r in rows])
         return rows
     rows = run_rows(
         spec,
@@ -174,5 +179,5 @@ def train_and_record(
     metrics = tidy_metrics(result, [r["run_id"] for r in rows])
     for row in rows:
         results.write_run(out, row, metrics[metrics.run_id == row["run_id"]])
-    results.consolidate(out)
+    results.consolidate(out, [r["run_id"] for r in rows])
     return rows

@@ -4,7 +4,9 @@ Layout of a results directory DIR:
 
     DIR/runs/<run_id>.json      one row of the runs table: spec, seed, status, provenance, times
     DIR/metrics/<run_id>.csv    tidy rows: run_id, env_step, metric, value
-    DIR/runs.csv, DIR/metrics.csv   the consolidated tables, rebuilt after each seed group
+    DIR/runs.csv, DIR/metrics.csv   the consolidated tables, appended as runs finish
+                                (`vebench.tables`; any number of writers, see `vebench.locks`)
+    DIR/.work/<group>/          a seed group's claim, staging, checkpoint and Slurm job record
 
 Every file is written to a temporary name and renamed into place (atomic on POSIX), and a run's
 metrics are written before its row, so a run is complete exactly when its row exists. A crash or
@@ -268,11 +270,14 @@ def load_metrics(out: Path) -> pd.DataFrame:
     return metrics_frame(list(read_store(out).metrics.values()))
 
 
-def consolidate(out: Path) -> None:
-    """Rebuild DIR/runs.csv and DIR/metrics.csv from the per-run files that pass their checks."""
-    out = Path(out)
-    store = read_store(out)
-    atomic_write(out / "runs.csv", runs_frame(list(store.rows.values())).to_csv(index=False))
-    atomic_write(
-        out / "metrics.csv", metrics_frame(list(store.metrics.values())).to_csv(index=False)
-    )
+def consolidate(out: Path, run_ids: list[str] | None = None) -> None:
+    """Bring DIR/runs.csv and DIR/metrics.csv up to date (`vebench.tables`): append runs
+    `run_ids` (cost: those runs), or with None rebuild both from every per-run file that
+    passes its check (cost: the store). Safe beside other writers of the store."""
+    from vebench import locks, tables
+
+    if run_ids is not None:
+        tables.append_runs(out, run_ids)
+        return
+    with locks.store_lock(Path(out)):
+        tables.rebuild(Path(out))

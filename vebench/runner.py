@@ -7,14 +7,15 @@ A seed's numbers depend on the seeds vmapped beside it (XLA CPU compiles a diffe
 for a different number of seeds; measured: seed 1 alone and seed 1 of [0, 1, 2] differ in the
 low digits of every loss). So a group is always trained with all its seeds: a partially done
 group (a kill between the writes of its runs, or a suite whose seed list grew) is trained in
-full into DIR/.staging/, and only its missing runs are copied into DIR, byte for byte. Its done
+full, and only its missing runs are copied into DIR, byte for byte (`vebench.group`). Its done
 runs are never rewritten. The numbers of every run then equal those of an uninterrupted run.
-One runner at a time per DIR (DIR/.staging is its scratch space, cleared when it starts).
+
+Any number of runners (and Slurm jobs) can share DIR: each group is claimed by the one process
+that trains it, and a runner that finds a group claimed skips it as running elsewhere.
 
 With `jobs` > 1 the runner trains that many seed groups at once, each in its own worker process
-(spawned: a fresh JAX per worker, the same XLA settings, so the same numbers as one at a time)
-into its own DIR/.staging/<group>/; the runner alone writes DIR, copying each finished group's
-runs in as it arrives. The default is what the machine holds (`default_jobs`).
+(spawned: a fresh JAX per worker, the same XLA settings, so the same numbers as one at a time).
+The default is what the machine holds (`default_jobs`).
 """
 
 from __future__ import annotations
@@ -24,7 +25,6 @@ import dataclasses
 import multiprocessing
 import os
 import queue
-import shutil
 import signal
 import threading
 import time
@@ -33,9 +33,8 @@ from concurrent import futures
 from pathlib import Path
 
 from vebench import results
+from vebench.group import CHECKPOINT_EVERY, DONE, Outcome, train_group
 from vebench.suite import Scale, SeedGroup
-
-DONE = ("complete", "diverged")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,16 +54,20 @@ class Summary:
     diverged: int = 0
     failed: int = 0
     skipped: int = 0  # already done in DIR
+    elsewhere: int = 0  # runs of groups another process was training
 
     @property
     def exit_code(self) -> int:
         return 1 if self.failed else 0
 
     def line(self) -> str:
-        return (
+        line = (
             f"{self.complete} complete, {self.diverged} diverged, {self.failed} failed, "
             f"{self.skipped} skipped (already in DIR)"
         )
+        if self.elsewhere:
+            line += f", {self.elsewhere} training in another process (not waited for)"
+        return line
 
 
 def plan(scale: Scale, out: Path, store: results.StoreContents | None = None) -> list[GroupPlan]:
@@ -126,35 +129,6 @@ def _duration(seconds: float) -> str:
     return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s" if m else f"{s}s"
 
 
-def _record_group(p: GroupPlan, out: Path, on_interval, tags: dict) -> list[dict]:
-    """Train `p`'s group and record its runs in `todo` in `out` (through DIR/.staging/ when
-    some of its runs are done). Returns their rows."""
-    from vebench.experiment import train_and_record
-
-    g = p.group
-    if not p.done:
-        return train_and_record(g.spec, list(g.seeds), out, on_interval, tags)
-    staging = _staging(out, p)
-    rows = train_and_record(g.spec, list(g.seeds), staging, on_interval, tags)
-    return _adopt(p, staging, out, rows)
-
-
-def _staging(out: Path, p: GroupPlan) -> Path:
-    staging = out / ".staging" / p.group.run_ids()[0]
-    shutil.rmtree(staging, ignore_errors=True)
-    return staging
-
-
-def _adopt(p: GroupPlan, staging: Path, out: Path, rows: list[dict]) -> list[dict]:
-    """Copy the runs of `rows` in `p.todo` from `staging` into `out`; returns their rows."""
-    keep = [r for r in rows if r["seed"] in p.todo]
-    for row in keep:
-        results.copy_run(staging, out, row["run_id"])
-    results.consolidate(out)
-    shutil.rmtree(staging, ignore_errors=True)
-    return keep
-
-
 def _interval_line(spec, k: int, row: dict) -> str:
     returns = ", ".join(f"{r:.1f}" for r in row["eval_return"])
     return (
@@ -168,8 +142,8 @@ _PROGRESS = None  # in a worker: the queue its progress lines go to (set by `_st
 
 def _start_worker(progress) -> None:
     """Worker initialiser: keep the runner's progress queue; on Linux, have the kernel kill
-    this worker when the runner dies (even by SIGKILL), so no orphan trains on into a staging
-    directory the next runner clears."""
+    this worker when the runner dies (even by SIGKILL): a killed command stops all its work
+    (its claims end with it; the next run resumes its groups from their checkpoints)."""
     global _PROGRESS
     _PROGRESS = progress
     try:
@@ -183,19 +157,16 @@ def _start_worker(progress) -> None:
         os._exit(1)
 
 
-def _worker(spec_dict: dict, seeds: list, staging: str, tags: dict, label: str, cache):
-    """In a worker process: train one group into `staging`; progress lines go to the runner."""
+def _worker(group: SeedGroup, out: str, tags: dict, label: str, cache, every: int) -> Outcome:
+    """In a worker process: train one group into the store; progress lines go to the runner."""
     from vebench.cli import enable_compilation_cache
-    from vebench.experiment import train_and_record
-    from vebench.spec import RunSpec
 
     enable_compilation_cache(Path(cache) if cache else None)
-    spec = RunSpec.from_dict(spec_dict)
 
     def on_interval(k: int, row: dict) -> None:
-        _PROGRESS.put(f"  [{label}]{_interval_line(spec, k, row)[1:]}")
+        _PROGRESS.put(f"  [{label}]{_interval_line(group.spec, k, row)[1:]}")
 
-    return train_and_record(spec, seeds, Path(staging), on_interval, tags)
+    return train_group(group, Path(out), tags, on_interval, every)
 
 
 # Resident memory of a worker besides its replay: the interpreter, jax, brax, the networks and
@@ -245,12 +216,14 @@ def run_scale(
     store: results.StoreContents | None = None,
     jobs: int = 1,
     cache_dir: Path | None = None,
+    checkpoint_every: int = CHECKPOINT_EVERY,
+    suite_source: str = "",
 ) -> Summary:
     """Train every run of `scale` not done in `out`, `jobs` seed groups at once, with progress
     through `echo`. `store`: the store's contents when the caller has read them already (each
-    read checks every file). `cache_dir`: the workers' JAX compilation cache (jobs > 1)."""
+    read checks every file). `cache_dir`: the workers' JAX compilation cache (jobs > 1).
+    `checkpoint_every`: intervals between mid-run checkpoints (`vebench.group`)."""
     out = Path(out)
-    shutil.rmtree(out / ".staging", ignore_errors=True)  # a killed runner's leftovers
     store = results.read_store(out) if store is None else store
     plans = plan(scale, out, store)
     summary = Summary(skipped=sum(len(p.done) for p in plans))
@@ -264,7 +237,7 @@ def run_scale(
     for damage in store.damaged:
         echo(f"  {damage.line()}: it is trained again if it belongs to this scale")
     t0, finished = time.perf_counter(), 0
-    tags = {"suite": scale.suite, "scale": scale.name}
+    tags = {"suite": scale.suite, "scale": scale.name, "suite_source": suite_source}
 
     def started(i: int, p: GroupPlan) -> None:
         elapsed = time.perf_counter() - t0
@@ -274,41 +247,65 @@ def run_scale(
             f"{_seeds(p.todo)} | elapsed {_duration(elapsed)} | ETA {eta}"
         )
 
-    def recorded(rows: list[dict]) -> None:
+    def recorded(i: int, p: GroupPlan, outcome: Outcome) -> None:
         nonlocal finished
-        for row in rows:
-            setattr(summary, row["status"], getattr(summary, row["status"]) + 1)
-            detail = (
-                row["error"].splitlines()[0]
-                if row["status"] == "failed"
-                else f"final return {row['final_return']:.1f}"
-            )
+        if outcome.state == "running elsewhere":
+            who = outcome.holder or {}
             echo(
-                f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
-                f"wall {row['wall_s']:.0f}s"
+                f"  group {i}: claimed by {who.get('host', '?')} pid {who.get('pid', '?')}"
+                + (f" (Slurm job {who['slurm_job']})" if who.get("slurm_job") else "")
+                + "; skipped here, it is training there"
             )
-        finished += len(rows)
+            summary.elsewhere += len(p.todo)
+            total_left = len(p.todo)
+        elif outcome.state == "already done":
+            echo(f"  group {i}: recorded by another process meanwhile")
+            summary.skipped += len(p.todo)
+            total_left = len(p.todo)
+        else:
+            if outcome.resumed_from:
+                echo(f"  group {i}: resumed from its checkpoint ({outcome.resumed_from} intervals)")
+            for row in outcome.rows:
+                setattr(summary, row["status"], getattr(summary, row["status"]) + 1)
+                detail = (
+                    row["error"].splitlines()[0]
+                    if row["status"] == "failed"
+                    else f"final return {row['final_return']:.1f}"
+                )
+                echo(
+                    f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
+                    f"wall {row['wall_s']:.0f}s"
+                )
+            total_left = len(outcome.rows)
+        finished += total_left
 
     if jobs <= 1:
         for i, p in todo:
             started(i, p)
             spec = p.group.spec
-            recorded(
-                _record_group(p, out, lambda k, row, s=spec: echo(_interval_line(s, k, row)), tags)
+            outcome = train_group(
+                p.group,
+                out,
+                tags,
+                lambda k, row, s=spec: echo(_interval_line(s, k, row)),
+                checkpoint_every,
             )
+            recorded(i, p, outcome)
     else:
         # Runs of a group whose worker died are counted failed (exit status 1), not recorded.
-        summary.failed += _run_parallel(todo, out, jobs, tags, cache_dir, echo, started, recorded)
-    if out.is_dir():
-        results.consolidate(out)
+        summary.failed += _run_parallel(
+            todo, out, jobs, tags, cache_dir, checkpoint_every, echo, started, recorded
+        )
     echo(f"[runs {finished}/{total}] finished in {_duration(time.perf_counter() - t0)}")
     return summary
 
 
-def _run_parallel(todo, out: Path, jobs: int, tags, cache_dir, echo, started, recorded) -> int:
-    """`todo`'s groups in a pool of `jobs` spawned workers, each into its own staging directory;
-    each finished group's runs are copied into `out` here, in the order the groups finish.
-    Returns the number of runs lost to workers that died."""
+def _run_parallel(
+    todo, out: Path, jobs: int, tags, cache_dir, every: int, echo, started, recorded
+) -> int:
+    """`todo`'s groups in a pool of `jobs` spawned workers, each claiming and recording its
+    group in `out` (`vebench.group.train_group`). Returns the number of runs lost to workers
+    that died."""
     context = multiprocessing.get_context("spawn")
     lines = context.Queue()
     stop = threading.Event()
@@ -329,26 +326,17 @@ def _run_parallel(todo, out: Path, jobs: int, tags, cache_dir, echo, started, re
     try:
         pending = {}
         for i, p in todo:
-            staging = _staging(out, p)
-            label = f"group {i}"
-            fut = pool.submit(
-                _worker,
-                p.group.spec.to_dict(),
-                list(p.group.seeds),
-                str(staging),
-                tags,
-                label,
-                str(cache_dir) if cache_dir else None,
-            )
-            pending[fut] = (i, p, staging)
+            cache = str(cache_dir) if cache_dir else None
+            fut = pool.submit(_worker, p.group, str(out), tags, f"group {i}", cache, every)
+            pending[fut] = (i, p)
         queued = list(pending.items())
-        for _fut, (i, p, _) in queued[:jobs]:
+        for _fut, (i, p) in queued[:jobs]:
             started(i, p)
         announced = jobs
         for fut in futures.as_completed(pending):
-            i, p, staging = pending[fut]
+            i, p = pending[fut]
             try:
-                rows = fut.result()
+                outcome = fut.result()
             except futures.process.BrokenProcessPool:
                 echo(
                     f"  group {i}: its worker died (killed, or out of memory: try fewer --jobs);"
@@ -356,9 +344,9 @@ def _run_parallel(todo, out: Path, jobs: int, tags, cache_dir, echo, started, re
                 )
                 lost.append(len(p.todo))
                 continue
-            recorded(_adopt(p, staging, out, rows))
+            recorded(i, p, outcome)
             if announced < len(queued):
-                started(*queued[announced][1][:2])
+                started(*queued[announced][1])
                 announced += 1
     except BaseException:
         # Interrupted: end the workers now (Python 3.11's pool has no public way to; its

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from vebench import diagnostics
+from vebench.checkpoint import TrainCheckpoint
 from vebench.programs import RunPrograms, TrainState
 from vebench.spec import RunSpec
 
@@ -44,6 +45,7 @@ class TrainResult:
     phase_s: dict[str, float]
     final_state: Any = None  # the TrainState after the last interval (leading seed axis)
     first_update_s: float = float("nan")
+    resumed_from: int = 0  # intervals restored from a checkpoint (0: trained from the start)
 
 
 class Trainer:
@@ -109,9 +111,16 @@ class Trainer:
         return {p: c / sum(costs.values()) for p, c in costs.items()}
 
     def train(
-        self, seeds: list[int], on_interval: Callable[[int, dict], None] | None = None
+        self,
+        seeds: list[int],
+        on_interval: Callable[[int, dict], None] | None = None,
+        checkpoint: TrainCheckpoint | None = None,
     ) -> TrainResult:
         """Run every seed of `seeds` as one vmapped program; returns per-interval metrics.
+
+        With `checkpoint`, training starts from its newest saved state when there is one (the
+        intervals before it are not run again, their metric rows come from the checkpoint) and
+        the state is offered to it after every interval (`TrainCheckpoint.offer`).
 
         Compile time is measured apart (ahead-of-time lowering and compiling of each program);
         `phase_s` holds the wall time spent in prefill, training intervals and evaluation.
@@ -132,13 +141,20 @@ class Trainer:
 
         init, prefill, interval = compiled("init"), compiled("prefill"), compiled("interval")
         phase_s = {"prefill": 0.0, "train": 0.0, "evaluate": 0.0}
-        t0 = time.perf_counter()
-        state = jax.block_until_ready(prefill(init(keys)))
-        phase_s["prefill"] += time.perf_counter() - t0
-        shares = self._profile_phases(state, compiled) if self.spec.profile_phases else {}
         rows: list[dict[str, np.ndarray]] = []
         first_update_s = float("nan")
-        for i in range(self.spec.evals):
+        restored = checkpoint.restore(abstract_state) if checkpoint is not None else None
+        if restored is None:
+            start = 0
+            t0 = time.perf_counter()
+            state = jax.block_until_ready(prefill(init(keys)))
+            phase_s["prefill"] += time.perf_counter() - t0
+        else:
+            start, state, rows, record = restored
+            phase_s.update(record["phase_s"])
+            first_update_s = record["first_update_s"]
+        shares = self._profile_phases(state, compiled) if self.spec.profile_phases else {}
+        for i in range(start, self.spec.evals):
             t0 = time.perf_counter()
             if i == 0:
                 first_update_s = t0 - t_start
@@ -171,8 +187,13 @@ class Trainer:
             rows.append(row)
             if on_interval is not None:
                 on_interval(i, row)
+            if checkpoint is not None:
+                record = {"phase_s": dict(phase_s), "first_update_s": first_update_s}
+                checkpoint.offer(i + 1, state, list(rows), record, i + 1 == self.spec.evals)
         stacked = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
-        return TrainResult(list(seeds), stacked, times["compile"], phase_s, state, first_update_s)
+        return TrainResult(
+            list(seeds), stacked, times["compile"], phase_s, state, first_update_s, start
+        )
 
 
 def make_train(spec: RunSpec) -> Trainer:

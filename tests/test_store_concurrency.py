@@ -1,0 +1,247 @@
+"""Many writers, one store: the consolidated tables are appended (never a duplicate or lost
+row, whatever the interleaving or a kill half way through an append), group claims keep two
+writers from training one group, and concurrent `vebench run`s fill one store with exactly the
+numbers of a single uninterrupted run."""
+
+import json
+import multiprocessing
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+from tiny_suite import assert_same_results, vebench_run
+
+from vebench import locks, results
+
+
+def synthetic_run(out: Path, run_id: str, n: int = 3, value: float = 0.5, **extra) -> None:
+    """Write one run record and its metrics (n rows) as the trainer would."""
+    metrics = pd.DataFrame(
+        {
+            "run_id": [run_id] * n,
+            "env_step": list(range(n)),
+            "metric": ["eval_return"] * n,
+            "value": [value + i for i in range(n)],
+        }
+    )
+    row = {"run_id": run_id, "seed": 0, "status": "complete", "final_return": value, **extra}
+    results.write_run(out, row, metrics)
+
+
+def table_rows(out: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    return results.read_table(out / "runs.csv"), results.read_table(out / "metrics.csv")
+
+
+def assert_tables_match_run_files(out: Path) -> None:
+    """runs.csv has each run exactly once and metrics.csv exactly the per-run files' rows."""
+    runs, metrics = table_rows(out)
+    store = results.read_store(out)
+    assert runs.run_id.is_unique and set(runs.run_id) == set(store.rows)
+    expected = results.metrics_frame(list(store.metrics.values()))
+    key = ["run_id", "env_step", "metric"]
+    got = metrics.sort_values(key).reset_index(drop=True)
+    want = expected.sort_values(key).reset_index(drop=True)
+    assert not got.duplicated(key).any()
+    pd.testing.assert_frame_equal(got, want, check_dtype=False)
+
+
+def test_appends_add_new_runs_once_and_equal_a_rebuild(tmp_path):
+    for i in range(3):
+        synthetic_run(tmp_path, f"r{i}", value=i)
+        results.consolidate(tmp_path, [f"r{i}"])
+    results.consolidate(tmp_path, ["r0", "r1", "r2"])  # already in: nothing appended
+    runs, metrics = table_rows(tmp_path)
+    assert list(runs.run_id) == ["r0", "r1", "r2"] and len(metrics) == 9
+    assert metrics.value.tolist() == [0, 1, 2, 1, 2, 3, 2, 3, 4]  # value i + step
+    appended = [(tmp_path / t).read_bytes() for t in ("runs.csv", "metrics.csv")]
+    results.consolidate(tmp_path)  # a full rebuild writes the same bytes
+    assert [(tmp_path / t).read_bytes() for t in ("runs.csv", "metrics.csv")] == appended
+
+
+def test_a_killed_append_and_a_torn_log_line_are_cut_off(tmp_path):
+    synthetic_run(tmp_path, "r0")
+    results.consolidate(tmp_path, ["r0"])
+    good = [(tmp_path / t).read_bytes() for t in ("runs.csv", "metrics.csv")]
+    # A writer killed half way: part of a row in each table and half a log line.
+    with open(tmp_path / "metrics.csv", "ab") as f:
+        f.write(b"rX,0,eval_ret")
+    with open(tmp_path / "runs.csv", "ab") as f:
+        f.write(b"rX,0,compl")
+    with open(tmp_path / ".tables.log", "ab") as f:
+        f.write(b'{"run_id": "rX", "sha"')
+    synthetic_run(tmp_path, "r1")
+    results.consolidate(tmp_path, ["r1"])
+    assert (tmp_path / "metrics.csv").read_bytes().startswith(good[1])
+    assert b"rX" not in (tmp_path / "metrics.csv").read_bytes()
+    assert b"rX" not in (tmp_path / "runs.csv").read_bytes()
+    assert_tables_match_run_files(tmp_path)
+    log = [json.loads(line) for line in (tmp_path / ".tables.log").read_text().splitlines()]
+    assert [e["run_id"] for e in log] == ["r0", "r1"]
+
+
+def test_a_replaced_table_a_retrained_run_and_a_new_column_rebuild(tmp_path):
+    for i in range(2):
+        synthetic_run(tmp_path, f"r{i}")
+    results.consolidate(tmp_path, ["r0", "r1"])
+    # Replaced by another program (a new inode, other contents): rebuilt, not extended.
+    results.atomic_write(tmp_path / "metrics.csv", "run_id,env_step,metric,value\n")
+    synthetic_run(tmp_path, "r2")
+    results.consolidate(tmp_path, ["r2"])
+    assert_tables_match_run_files(tmp_path)
+    # A run retrained with other numbers: its old rows go, no duplicates.
+    synthetic_run(tmp_path, "r1", value=7.0)
+    results.consolidate(tmp_path, ["r1"])
+    assert_tables_match_run_files(tmp_path)
+    assert table_rows(tmp_path)[1].query("run_id == 'r1'").value.tolist() == [7.0, 8.0, 9.0]
+    # A row with a column the header lacks: the header grows.
+    synthetic_run(tmp_path, "r3", first_update_s=1.25)
+    results.consolidate(tmp_path, ["r3"])
+    runs, _ = table_rows(tmp_path)
+    assert runs.set_index("run_id").first_update_s.to_dict()["r3"] == 1.25
+    assert_tables_match_run_files(tmp_path)
+
+
+def _writer(out: str, ids: list[str], go) -> None:
+    go.wait()
+    for run_id in ids:
+        synthetic_run(Path(out), run_id, value=float(int(run_id[1:])))
+        results.consolidate(Path(out), [run_id])
+
+
+def test_concurrent_writers_lose_and_duplicate_no_row(tmp_path):
+    """6 processes write 40 runs each into one store at once, 10 of each one's ids also written
+    by another (the same run trained twice): every row of every run file is in the tables
+    exactly once."""
+    context = multiprocessing.get_context("spawn")
+    go = context.Event()
+    shares = [[f"r{w * 30 + i}" for i in range(40)] for w in range(6)]  # overlapping by 10
+    procs = [context.Process(target=_writer, args=(str(tmp_path), s, go)) for s in shares]
+    for p in procs:
+        p.start()
+    go.set()
+    for p in procs:
+        p.join(120)
+        assert p.exitcode == 0
+    written = set().union(*shares)
+    runs, metrics = table_rows(tmp_path)
+    assert len(written) == 190 and set(runs.run_id) == written and len(runs) == 190
+    assert len(metrics) == 3 * 190
+    assert not metrics.duplicated(["run_id", "env_step", "metric"]).any()
+    assert_tables_match_run_files(tmp_path)
+    print(f"concurrent writers: 6 writers, {len(written)} runs, {len(metrics)} metric rows, 0 lost")
+
+
+def test_a_group_claim_excludes_other_processes_and_dies_with_its_holder(tmp_path):
+    probe = (
+        "import sys, json; from pathlib import Path; from vebench import locks; "
+        "print(json.dumps(locks.claim_holder(Path(sys.argv[1]), 'g')))"
+    )
+
+    def holder_seen_elsewhere():
+        done = subprocess.run(
+            [sys.executable, "-c", probe, str(tmp_path)], capture_output=True, text=True
+        )
+        return json.loads(done.stdout)
+
+    with locks.claim_group(tmp_path, "g") as claim:
+        assert claim is not None and claim.dir == tmp_path / ".work" / "g"
+        seen = holder_seen_elsewhere()
+        assert seen["pid"] == os.getpid() and seen["host"]
+    assert holder_seen_elsewhere() is None
+    # A holder killed with SIGKILL leaves no stale claim.
+    hold = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from pathlib import Path; from vebench import locks\n"
+            "with locks.claim_group(Path(sys.argv[1]), 'g') as c:\n"
+            "    print('held', flush=True); time.sleep(600)",
+            str(tmp_path),
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert hold.stdout.readline().strip() == "held"
+    with locks.claim_group(tmp_path, "g") as claim:
+        assert claim is None
+    assert holder_seen_elsewhere()["pid"] == hold.pid
+    hold.kill()
+    hold.wait()
+    with locks.claim_group(tmp_path, "g") as claim:
+        assert claim is not None
+
+
+def test_concurrent_runners_fill_one_store_with_the_numbers_of_one_run(tiny, reference, tmp_path):
+    """Three `vebench run`s of the tiny suite into one directory at once: each group is
+    trained by exactly one of them (the others skip it as claimed), and the store equals an
+    uninterrupted single run's, bit for bit."""
+    (ref, cache), out = reference, tmp_path / "shared"
+    procs = [
+        subprocess.Popen(
+            vebench_run(tiny, out, cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(3)
+    ]
+    outputs = [p.communicate(timeout=900) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0, 0], [e[-2000:] for _, e in outputs]
+    trained = sum(int(o.split("summary: ")[1].split(" complete")[0]) for o, _ in outputs)
+    assert trained == 4  # no run trained twice
+    assert_same_results(out, ref)
+    assert not list((out / ".work").glob("*"))
+
+
+def test_sacct_array_ids_expand_to_their_tasks():
+    from vebench.slurm import _expand
+
+    assert _expand("12") == ["12"] and _expand("12_3") == ["12_3"]
+    assert _expand("12_[0-2,5%4]") == ["12_0", "12_1", "12_2", "12_5"]
+
+
+def test_status_counts_runs_by_state_from_store_claims_and_jobs(tiny, reference, tmp_path):
+    """The tiny suite's store with group 1 done; then group 2 claimed by a live process
+    (running), its job pending (queued), its job cancelled (failed, with the log), nothing
+    (missing)."""
+    import shutil
+
+    from vebench import slurm, status
+    from vebench import suite as suites
+    from vebench.group import group_key
+
+    ref, _ = reference
+    shutil.copytree(ref, tmp_path / "s")
+    out = tmp_path / "s"
+    g1, g2 = suites.load(str(tiny)).scale("smoke").groups
+    for rid in g2.run_ids():
+        (out / "runs" / f"{rid}.json").unlink()
+    results.consolidate(out)
+
+    def counts():
+        (st,), _ = status.store_status(out)
+        return st.counts, st.details
+
+    assert counts()[0] == dict(complete=2, diverged=0, running=0, queued=0, failed=0, missing=2)
+    with locks.claim_group(out, group_key(g2)):
+        c, details = counts()
+        assert c["running"] == 2 and c["missing"] == 0
+        assert details == [f"  running: {g2.label}: {os.uname().nodename} pid {os.getpid()}"]
+    record = {"job_id": "7_1", "stderr": "/logs/7_1_0_log.err", "suite": "tiny", "scale": "smoke"}
+    results.atomic_write(locks.group_dir(out, group_key(g2)) / "slurm.json", json.dumps(record))
+    for state, counted in (("PENDING", "queued"), ("CANCELLED", "failed")):
+        slurm_states = {"7_1": state}
+        original = slurm.job_states
+        slurm.job_states = lambda ids, s=slurm_states: {i: s[i] for i in ids if i in s}
+        status.shutil.which = lambda name: "/usr/bin/" + name
+        try:
+            c, details = counts()
+        finally:
+            slurm.job_states = original
+            status.shutil.which = shutil.which
+        assert c[counted] == 2 and c["missing"] == 0, (state, c)
+        if counted == "failed":
+            assert details == [
+                f"  failed: {g2.label}: Slurm job 7_1 CANCELLED; log /logs/7_1_0_log.err"
+            ]
+    text = status.format_status(out, status.store_status(out)[0], "", 0)
+    assert text.splitlines()[1].startswith("suite tiny, scale smoke: 4 runs: 2 complete")

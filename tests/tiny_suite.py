@@ -1,0 +1,68 @@
+"""The tiny point-mass suite the runner, store and Slurm tests share: two seed groups of two
+seeds (SAC H=0 and Retrace H=2), seconds per group; how to run it; how to compare two stores."""
+
+import sys
+from pathlib import Path
+
+import pandas as pd
+
+from vebench import results
+
+VEBENCH = Path(sys.executable).parent / "vebench"
+
+TINY_SUITE = """
+description = "point mass, two seed groups of two seeds"
+seeds = 2
+[fixed]
+env = "point_mass"
+steps = 600
+min_replay = 256
+batch_size = 32
+evals = 2
+eval_episodes = 4
+hidden = [32, 32]
+profile_phases = false
+[grid]
+horizon = [0, 2]
+[[methods]]
+expansion = "retrace"
+[scales.smoke]
+"""
+
+
+def vebench_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
+    """`vebench run` of `suite`, one group at a time unless `extra` says otherwise (another
+    --jobs, or --executor slurm)."""
+    extra = extra if "--jobs" in extra or "--executor" in extra else ("--jobs", "1", *extra)
+    return [
+        str(VEBENCH),
+        "run",
+        str(suite),
+        "--scale",
+        "smoke",
+        "--out",
+        str(out),
+        "--cache-dir",
+        str(cache),
+        *extra,
+    ]
+
+
+def assert_same_results(a: Path, b: Path) -> None:
+    """Same run ids, statuses and final returns; equal metric values (wall times aside); no row
+    twice; the consolidated tables agree with the per-run files."""
+    ra, rb = (results.load_runs(d).sort_values("run_id").reset_index(drop=True) for d in (a, b))
+    assert ra.run_id.is_unique and list(ra.run_id) == list(rb.run_id)
+    cols = ["run_id", "seed", "method", "horizon", "status", "final_return", "env_steps"]
+    pd.testing.assert_frame_equal(ra[cols], rb[cols], check_exact=True)
+    key = ["run_id", "metric", "env_step"]
+    ma, mb = (results.load_metrics(d) for d in (a, b))
+    ma, mb = (
+        m[~m.metric.str.startswith("time_")].sort_values(key).reset_index(drop=True)
+        for m in (ma, mb)
+    )
+    assert not ma.duplicated(key).any() and len(ma) > 0
+    pd.testing.assert_frame_equal(ma, mb, check_exact=True)
+    for d in (a, b):
+        assert sorted(results.read_table(d / "runs.csv").run_id) == sorted(ra.run_id)
+        assert len(results.read_table(d / "metrics.csv")) == len(results.load_metrics(d))

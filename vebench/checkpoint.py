@@ -1,0 +1,142 @@
+"""Mid-run checkpoints of a seed group: its whole training state, saved with orbax-checkpoint.
+
+A checkpoint is taken at the end of a log interval: the `TrainState` of every seed (networks,
+optimiser states, replay, environment states, learned model, PRNG keys, counters; leading seed
+axis), the metric rows of the intervals so far ([intervals, seeds] arrays) and a small JSON
+record (intervals done, phase times, the group's fingerprint). A run resumed from it continues
+with the next interval's program on the same state, so its metrics equal those of a run that
+was never interrupted (on CPU bit for bit; the time_* metrics are wall-clock and are not).
+
+orbax writes a checkpoint to a temporary directory and renames it into place, so a kill while
+saving leaves the previous checkpoint; only the newest is kept. A checkpoint whose fingerprint
+(spec, seeds, code commit) differs from the run's is ignored: a changed spec or code never
+resumes from another's state (it is deleted, and this run checkpoints afresh).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_ACTIVE: TrainCheckpoint | None = None  # the checkpoint of the training now running, if any
+
+
+class TrainCheckpoint:
+    """Saving and restoring one seed group's training in `directory`, every `every` intervals
+    (0: only when asked, `save_latest`). `fingerprint` identifies the group's computation."""
+
+    def __init__(self, directory: Path, every: int, fingerprint: str):
+        self.directory = Path(directory)
+        self.every = every
+        self.fingerprint = fingerprint
+        self._manager = None
+        self._latest: tuple[int, Any, list[dict], dict] | None = None  # offered, maybe unsaved
+        self.saved_at = 0  # intervals done in the newest checkpoint on disk
+        self._saving = False
+
+    def _mgr(self):
+        if self._manager is None:
+            import orbax.checkpoint as ocp
+
+            self.directory.mkdir(parents=True, exist_ok=True)
+            self._manager = ocp.CheckpointManager(
+                self.directory.resolve(),
+                options=ocp.CheckpointManagerOptions(
+                    max_to_keep=1,
+                    enable_async_checkpointing=False,
+                    create=True,
+                    cleanup_tmp_directories=True,  # a save cut off by a kill
+                ),
+            )
+        return self._manager
+
+    def restore(self, abstract_state) -> tuple[int, Any, list[dict], dict] | None:
+        """(intervals done, state, metric rows per interval, record) of the newest checkpoint
+        of this fingerprint, or None. `abstract_state`: the state's shapes and dtypes."""
+        import orbax.checkpoint as ocp
+
+        if not self.directory.is_dir():
+            return None
+        mgr = self._mgr()
+        step = mgr.latest_step()
+        if step is None:
+            return None
+        record = mgr.restore(step, args=ocp.args.Composite(record=ocp.args.JsonRestore()))["record"]
+        if record.get("fingerprint") != self.fingerprint:
+            self.discard()  # another computation's state (the code changed): start afresh
+            return None
+        restored = mgr.restore(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(abstract_state),
+                rows=ocp.args.StandardRestore(),
+            ),
+        )
+        stacked = {k: np.asarray(v) for k, v in restored["rows"].items()}
+        rows = [{k: v[i] for k, v in stacked.items()} for i in range(step)]
+        self.saved_at = step
+        return step, restored["state"], rows, record
+
+    def offer(self, done: int, state, rows: list[dict], record: dict, last: bool) -> None:
+        """The state after `done` intervals: kept for `save_latest`, and saved now when
+        `done` is a multiple of `every` (not after the last interval: the run is written)."""
+        self._latest = (done, state, rows, record)
+        if self.every and done % self.every == 0 and not last:
+            self.save_latest()
+
+    def save_latest(self) -> int:
+        """Save the newest offered state if it is newer than the saved one; returns the
+        intervals done in the checkpoint on disk."""
+        import orbax.checkpoint as ocp
+
+        if self._latest is None or self._latest[0] <= self.saved_at or self._saving:
+            return self.saved_at  # (a signal during a save: that save is the newest)
+        done, state, rows, record = self._latest
+        stacked = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+        self._saving = True
+        try:
+            self._mgr().save(
+                done,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(state),
+                    rows=ocp.args.StandardSave(stacked),
+                    record=ocp.args.JsonSave({**record, "fingerprint": self.fingerprint}),
+                ),
+            )
+            self._mgr().wait_until_finished()
+        finally:
+            self._saving = False
+        self.saved_at = done
+        return done
+
+    def close(self) -> None:
+        """Release orbax's manager (its files stay)."""
+        if self._manager is not None:
+            self._manager.close()
+            self._manager = None
+
+    def discard(self) -> None:
+        """Delete every checkpoint (the group's runs are recorded)."""
+        self.close()
+        shutil.rmtree(self.directory, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def active(ckpt: TrainCheckpoint | None):
+    """Make `ckpt` the one `save_active` saves while the block trains."""
+    global _ACTIVE
+    _ACTIVE = ckpt
+    try:
+        yield
+    finally:
+        _ACTIVE = None
+
+
+def save_active() -> int | None:
+    """Save the running training's newest state now (from a scheduler's pre-emption or
+    time-limit signal); returns the intervals saved, or None when nothing trains."""
+    return None if _ACTIVE is None else _ACTIVE.save_latest()

@@ -1,0 +1,135 @@
+"""One seed group's unit of work, the same whichever executor runs it (the local runner, a
+`--jobs` worker, a Slurm job).
+
+`train_group` claims the group in the store (`vebench.locks.claim_group`: a second writer that
+finds it claimed skips it), checks which of its runs are still missing, trains the whole group
+(its seeds share one vmapped program, so a run's numbers depend on its siblings) into the
+group's own staging directory with mid-run checkpoints, copies the missing runs into the store
+(metrics, then the row, each atomically and byte for byte: runs already in the store are never
+rewritten), appends them to the consolidated tables, and clears its scratch space.
+
+Everything of a group in flight lives in DIR/.work/<key>/ (`vebench.locks.group_dir`):
+`claim` (the lock and its holder), `staging/` (a store of the group's runs as they are
+written), `checkpoint/` (the newest training state, orbax), `group.json` (what the group is)
+and `slurm.json` (the job that was submitted for it, if any).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+from vebench import checkpoint, locks, results
+from vebench.suite import SeedGroup
+
+DONE = ("complete", "diverged")
+# Intervals between checkpoints. A cpu-scale InvertedPendulum run has 50 intervals of seconds
+# each; a paper-scale Hopper interval is minutes. A checkpoint of 3 seeds' replay at the cpu
+# scale is tens of MB and takes about a second.
+CHECKPOINT_EVERY = 10
+
+
+def group_key(group: SeedGroup) -> str:
+    """The group's name in DIR/.work: a digest of its run ids (spec and seeds)."""
+    return hashlib.sha256(",".join(group.run_ids()).encode()).hexdigest()[:16]
+
+
+def run_status(out: Path, run_id: str) -> str | None:
+    """The recorded status of one run of store `out` whose files pass the store's check, else
+    None (not recorded, or damaged). Reads that run's files only."""
+    try:
+        row = json.loads((Path(out) / "runs" / f"{run_id}.json").read_text())
+        results._checked_metrics(run_id, row, Path(out) / "metrics" / f"{run_id}.csv")
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    return row.get("status") if isinstance(row, dict) else None
+
+
+def missing_seeds(group: SeedGroup, out: Path) -> tuple[int, ...]:
+    """The seeds of `group` without a complete or diverged run in `out`."""
+    ids = dict(zip(group.seeds, group.run_ids(), strict=True))
+    return tuple(s for s in group.seeds if run_status(out, ids[s]) not in DONE)
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What `train_group` did: 'recorded' (rows: the runs it wrote), 'running elsewhere'
+    (holder: who has the claim) or 'already done'."""
+
+    state: str
+    rows: list[dict] = dataclasses.field(default_factory=list)
+    holder: dict | None = None
+    resumed_from: int = 0
+
+
+def describe(group: SeedGroup, tags: dict) -> dict:
+    """group.json: what a group in DIR/.work is, for `vebench status`."""
+    return {
+        "label": group.label,
+        "run_ids": group.run_ids(),
+        "seeds": list(group.seeds),
+        "suite": tags.get("suite", ""),
+        "scale": tags.get("scale", ""),
+        "suite_source": tags.get("suite_source", ""),
+    }
+
+
+def train_group(
+    group: SeedGroup,
+    out: Path,
+    tags: dict,
+    on_interval: Callable[[int, dict], None] | None = None,
+    checkpoint_every: int = CHECKPOINT_EVERY,
+) -> Outcome:
+    """Claim, train and record `group` in store `out` (see the module docstring).
+    `checkpoint_every`: intervals between checkpoints; 0 saves only on a scheduler's signal
+    (`vebench.checkpoint.save_active`). `tags` (suite, scale) go into every run row."""
+    out = Path(out)
+    key = group_key(group)
+    with locks.claim_group(out, key) as claim:
+        if claim is None:
+            return Outcome("running elsewhere", holder=locks.claim_holder(out, key))
+        todo = missing_seeds(group, out)
+        outcome = (
+            _train_claimed(group, out, tags, on_interval, checkpoint_every, claim.dir, todo)
+            if todo
+            else Outcome("already done")
+        )
+    if outcome.state == "already done" or all(r["status"] in DONE for r in outcome.rows):
+        # Safe once the claim has ended: a writer that claims the group now finds it done.
+        shutil.rmtree(locks.group_dir(out, key), ignore_errors=True)
+    return outcome
+
+
+def _train_claimed(group, out, tags, on_interval, every, work: Path, todo) -> Outcome:
+    """`train_group`'s work with the claim held: train the whole group into work/staging,
+    copy the runs of seeds `todo` into `out`, append them to its tables."""
+    from vebench.experiment import train_and_record
+
+    results.atomic_write(work / "group.json", json.dumps(describe(group, tags)))
+    staging = work / "staging"
+    shutil.rmtree(staging, ignore_errors=True)  # a dead holder's partial writes
+    ckpt = checkpoint.TrainCheckpoint(work / "checkpoint", every, fingerprint(group))
+    with checkpoint.active(ckpt):
+        rows = train_and_record(group.spec, list(group.seeds), staging, on_interval, tags, ckpt)
+    keep = [r for r in rows if r["seed"] in todo]
+    for row in keep:
+        results.copy_run(staging, out, row["run_id"])
+    results.consolidate(out, [r["run_id"] for r in keep])
+    shutil.rmtree(staging, ignore_errors=True)
+    if all(r["status"] in DONE for r in rows):
+        ckpt.discard()
+    else:
+        ckpt.close()  # a failed group keeps its checkpoint: the retry resumes from it
+    resumed = max((r.get("resumed_from_interval", 0) or 0 for r in rows), default=0)
+    return Outcome("recorded", keep, resumed_from=resumed)
+
+
+def fingerprint(group: SeedGroup) -> str:
+    """The computation a checkpoint belongs to: the group's run ids (spec and seeds) and the
+    code's commit."""
+    return ",".join(group.run_ids()) + "@" + results.source_commit()

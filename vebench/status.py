@@ -1,0 +1,148 @@
+"""`vebench status DIR`: where every run of the store's suites stands, from the store, the group
+claims and, for groups submitted to Slurm, the scheduler.
+
+A run is, in this order of precedence:
+- complete / diverged: its record is in the store (a diverged run is a result);
+- running: its group is claimed by a live process (a local runner, a worker, a Slurm job), or
+  its group's Slurm job is running;
+- queued: its group's Slurm job is pending (or requeued);
+- failed: its record says failed, or its group's last Slurm job ended without finishing it
+  (cancelled, timed out for good, failed, out of memory);
+- missing: none of these (not run yet, or damaged: see `vebench verify`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+from pathlib import Path
+
+from vebench import locks, results
+
+STATES = ("complete", "diverged", "running", "queued", "failed", "missing")
+
+
+@dataclasses.dataclass
+class ScaleStatus:
+    """The runs of one suite at one scale, counted by state, with a line per group that is
+    running, queued or failed."""
+
+    suite: str
+    scale: str
+    counts: dict[str, int]
+    details: list[str]
+    note: str = ""  # why the plan (and so `missing`) is unknown, if it is
+
+
+def _suite_scales(store: results.StoreContents, records: list[dict]) -> dict:
+    """(suite, scale) -> the suite's source (a packaged name or a .toml path), from the run
+    rows and the group/job records."""
+    found: dict[tuple[str, str], str] = {}
+    for row in [*store.rows.values(), *records]:
+        suite, scale = row.get("suite") or "", row.get("scale") or ""
+        if suite and scale:
+            source = row.get("suite_source") or ""
+            if source or (suite, scale) not in found:
+                found[(suite, scale)] = source or suite
+    return found
+
+
+def _work_records(out: Path) -> list[dict]:
+    """group.json and slurm.json of every group in DIR/.work, with the key."""
+    records = []
+    for path in sorted((Path(out) / locks.WORK).glob("*/*.json")):
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        records.append({**rec, "key": path.parent.name, "kind": path.stem})
+    return records
+
+
+def _scheduler_states(jobs: list[str]) -> tuple[dict[str, str], str]:
+    """Job states from Slurm, and a note when they cannot be read."""
+    if not jobs:
+        return {}, ""
+    if shutil.which("squeue") is None or shutil.which("sacct") is None:
+        return {}, "squeue/sacct not on PATH: Slurm jobs' states unknown"
+    from vebench import slurm
+
+    return slurm.job_states(jobs), ""
+
+
+def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
+    """The status of every suite and scale found in store `out`, and a note on the scheduler."""
+    from vebench import slurm
+    from vebench import suite as suites
+    from vebench.group import group_key
+
+    out = Path(out)
+    store = results.read_store(out)
+    records = _work_records(out)
+    jobs = {r["key"]: r for r in records if r["kind"] == "slurm"}
+    states, note = _scheduler_states([r["job_id"] for r in jobs.values()])
+    statuses = []
+    for (suite, scale), source in sorted(_suite_scales(store, records).items()):
+        counts = dict.fromkeys(STATES, 0)
+        details: list[str] = []
+        try:
+            groups = suites.load(source).scale(scale).groups
+        except suites.SuiteError as exc:
+            for row in store.rows.values():
+                if (row.get("suite"), row.get("scale")) == (suite, scale):
+                    counts[row["status"]] = counts.get(row["status"], 0) + 1
+            statuses.append(ScaleStatus(suite, scale, counts, details, f"plan unknown: {exc}"))
+            continue
+        for g in groups:
+            key = group_key(g)
+            holder = locks.claim_holder(out, key)
+            job = jobs.get(key)
+            state = states.get(job["job_id"]) if job else None
+            group_counts = dict.fromkeys(STATES, 0)
+            for rid in g.run_ids():
+                row = store.rows.get(rid)
+                if row is not None and row["status"] in ("complete", "diverged"):
+                    s = row["status"]
+                elif holder is not None or state == "RUNNING":
+                    s = "running"
+                elif state in slurm.ACTIVE:
+                    s = "queued"
+                elif (row is not None and row["status"] == "failed") or (
+                    state in slurm.ENDED_UNFINISHED
+                ):
+                    s = "failed"
+                else:
+                    s = "missing"
+                group_counts[s] += 1
+            for s, n in group_counts.items():
+                counts[s] += n
+            job_text = f"Slurm job {job['job_id']} {state or 'state unknown'}" if job else ""
+            if group_counts["running"]:
+                who = holder or {}
+                where = f"{who['host']} pid {who['pid']}" if "host" in who else "starting"
+                details.append(f"  running: {g.label}: {where}" + (f"; {job_text}" if job else ""))
+            elif group_counts["queued"]:
+                details.append(f"  queued: {g.label}: {job_text}")
+            elif group_counts["failed"]:
+                log = f"; log {job['stderr']}" if job and state in slurm.ENDED_UNFINISHED else ""
+                details.append(f"  failed: {g.label}: {job_text or 'run recorded failed'}{log}")
+        statuses.append(ScaleStatus(suite, scale, counts, details))
+    return statuses, note
+
+
+def format_status(out: Path, statuses: list[ScaleStatus], note: str, damaged: int) -> str:
+    """The status as text: a line per suite and scale, then its running/queued/failed groups."""
+    lines = [f"store {out}" + (f": {damaged} damaged runs (see vebench verify)" if damaged else "")]
+    if not statuses:
+        lines.append("  no runs recorded or submitted")
+    for st in statuses:
+        total = sum(st.counts.values())
+        parts = ", ".join(f"{st.counts.get(s, 0)} {s}" for s in STATES)
+        lines.append(f"suite {st.suite}, scale {st.scale}: {total} runs: {parts}")
+        if st.note:
+            lines.append(f"  ({st.note}; missing not counted)")
+        lines.extend(st.details)
+    if note:
+        lines.append(f"note: {note}")
+    return "\n".join(lines)
