@@ -226,13 +226,15 @@ def test_a_diverged_seed_stops_while_its_sibling_completes(tmp_path, monkeypatch
 
 def test_a_run_resumed_from_its_checkpoint_equals_an_uninterrupted_run(tmp_path):
     """Critic expansion on the learned model (the ensemble's state is part of the checkpoint):
-    stopped after interval 2 of 4 (the checkpoint of interval 2 saved), resumed in a new
-    trainer, its metrics equal an uninterrupted run's bit for bit (wall times aside); a
-    checkpoint of another computation (fingerprint) is ignored."""
+    stopped after interval 2 of 4 (the checkpoint of interval 2 saved) and resumed from the
+    checkpoint on disk, its metrics and final state equal an uninterrupted run's bit for bit
+    (wall times aside); a checkpoint of another computation (fingerprint) is deleted, not
+    resumed. One trainer serves the three runs (its programs compile once)."""
     from vebench.checkpoint import TrainCheckpoint
 
     spec = RunSpec(**{**TINY, "evals": 4, "expansion": "critic", "model": "learned", "horizon": 2})
-    full = make_train(spec).train([0, 1])
+    trainer = make_train(spec)
+    full = trainer.train([0, 1])
 
     class Stop(Exception):
         pass
@@ -243,9 +245,9 @@ def test_a_run_resumed_from_its_checkpoint_equals_an_uninterrupted_run(tmp_path)
 
     ckpt = TrainCheckpoint(tmp_path / "ckpt", every=1, fingerprint="group-a")
     with pytest.raises(Stop):
-        make_train(spec).train([0, 1], stop_at_third, ckpt)
+        trainer.train([0, 1], stop_at_third, ckpt)
     assert ckpt.saved_at == 2
-    resumed = make_train(spec).train([0, 1], None, TrainCheckpoint(tmp_path / "ckpt", 0, "group-a"))
+    resumed = trainer.train([0, 1], None, TrainCheckpoint(tmp_path / "ckpt", 0, "group-a"))
     assert resumed.resumed_from == 2
     assert set(resumed.metrics) == set(full.metrics)
     for name, values in full.metrics.items():
