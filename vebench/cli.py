@@ -419,7 +419,11 @@ def _submit(scale, out: Path, source: str, given: dict) -> None:
         typer.echo(f"status: vebench status {out}")
         return
     jobs = sub.submitted + [(g, jid) for g, jid, _ in sub.queued]
-    final = slurm.wait(out, jobs, echo)
+    on_sigterm_interrupt()
+    try:
+        final = slurm.wait(out, jobs, echo)
+    except KeyboardInterrupt as exc:
+        interrupted(exc, f"the jobs go on in Slurm; see them with `vebench status {out}`")
     from vebench import results, runner
 
     plans = runner.plan(scale, out, results.read_store(out))
