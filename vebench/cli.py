@@ -301,9 +301,7 @@ def run_cli(
         fail(str(exc))
     if jobs is not None and not 1 <= jobs <= runner.MAX_JOBS:
         fail(f"bad --jobs {jobs}; allowed: an integer from 1 to {runner.MAX_JOBS}")
-    check_slurm_options(
-        executor, locals(), gpus_per_job, cpus_per_job, mem_gb, max_jobs_in_flight, time_limit
-    )
+    check_slurm_options(executor, locals())
     if checkpoint_every < 0:
         fail(f"bad --checkpoint-every {checkpoint_every}; allowed: 0 or more intervals")
     if executor == "slurm" and jobs is not None:
@@ -356,9 +354,9 @@ SLURM_ONLY = ("partition", "gpus_per_job", "cpus_per_job", "mem_gb", "wait")
 SLURM_DEFAULTS = {"max_jobs_in_flight": 64, "time_limit": 1440, "signal_delay": 90}
 
 
-def check_slurm_options(executor: str, given: dict, gpus, cpus, mem, in_flight, limit) -> None:
+def check_slurm_options(executor: str, given: dict) -> None:
     """Refuse (exit 2) a bad --executor, a Slurm option without --executor slurm, and bad
-    Slurm values."""
+    Slurm values. `given`: the `run` command's options by parameter name."""
     if executor not in ("local", "slurm"):
         fail(f"bad --executor {executor!r}; allowed: local, slurm")
     if executor == "local":
@@ -369,14 +367,15 @@ def check_slurm_options(executor: str, given: dict, gpus, cpus, mem, in_flight, 
             if given[name] != default:
                 fail(f"--{name.replace('_', '-')} needs --executor slurm")
         return
-    for option, value, low in (
-        ("--gpus-per-job", gpus, 0),
-        ("--cpus-per-job", cpus, 1),
-        ("--mem-gb", mem, 1),
-        ("--max-jobs-in-flight", in_flight, 1),
-        ("--time-limit", limit, 1),
-        ("--signal-delay", given["signal_delay"], 0),
+    for name, low in (
+        ("gpus_per_job", 0),
+        ("cpus_per_job", 1),
+        ("mem_gb", 1),
+        ("max_jobs_in_flight", 1),
+        ("time_limit", 1),
+        ("signal_delay", 0),
     ):
+        value, option = given[name], "--" + name.replace("_", "-")
         if value is not None and value < low:
             fail(f"bad {option} {value}; allowed: an integer of at least {low}")
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import re
 import shutil
@@ -187,6 +188,14 @@ def job_record(out: Path, group: SeedGroup) -> dict | None:
         return None
 
 
+def _estimated_gb(group: SeedGroup) -> int:
+    """The memory to ask for a job training `group`: the runner's estimate, in whole GB."""
+    from vebench import runner
+
+    need = runner.group_memory_bytes(runner.GroupPlan(group, (), group.seeds, ()))
+    return max(1, math.ceil(need / 1e9))
+
+
 @dataclasses.dataclass
 class Submission:
     submitted: list[tuple[SeedGroup, str]]  # (group, job id)
@@ -200,8 +209,6 @@ def submit_scale(
 ) -> Submission:
     """Submit the groups of `scale` that are neither done, claimed nor queued (see the module
     docstring), as one job array; record each job in its group's DIR/.work/<key>/slurm.json."""
-    from vebench import runner
-
     submitit = require_submitit()
     out = Path(out)
     todo, done, elsewhere = [], 0, []
@@ -229,16 +236,7 @@ def submit_scale(
     if to_submit:
         folder = out / ".slurm" / "%j"
         executor = submitit.SlurmExecutor(folder=folder, max_num_timeout=100)
-        mem = options.mem_gb or max(
-            1,
-            -(
-                -max(
-                    runner.group_memory_bytes(runner.GroupPlan(g, (), g.seeds, ()))
-                    for g in to_submit
-                )
-                // 10**9
-            ),
-        )
+        mem = options.mem_gb or max(_estimated_gb(g) for g in to_submit)
         params = dict(
             job_name=f"vebench-{scale.suite}-{scale.name}",
             time=options.time_limit_min,
