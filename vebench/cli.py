@@ -259,7 +259,7 @@ def run_cli(
         typer.Option(
             help="log intervals between mid-run checkpoints (0: only at a scheduler's signal)"
         ),
-    ] = 10,
+    ] = 2,  # vebench.group.CHECKPOINT_EVERY (not imported: the CLI starts without pandas)
     executor: Annotated[
         str, typer.Option(help="local (this machine) or slurm (one job per seed group)")
     ] = "local",

@@ -27,10 +27,11 @@ from vebench import checkpoint, locks, results
 from vebench.suite import SeedGroup
 
 DONE = ("complete", "diverged")
-# Intervals between checkpoints. A cpu-scale InvertedPendulum run has 50 intervals of seconds
-# each; a paper-scale Hopper interval is minutes. A checkpoint of 3 seeds' replay at the cpu
-# scale is tens of MB and takes about a second.
-CHECKPOINT_EVERY = 10
+# Intervals between checkpoints (the default of `vebench run --checkpoint-every`). The paper's
+# and the cpu scale's runs have 10 log intervals of minutes to hours each: every 2nd loses at
+# most two of them (the smoke suite's 2 intervals take none). Measured: a checkpoint of a
+# cpu-scale InvertedPendulum group (3 seeds, CE on the learned model) is 39 MB.
+CHECKPOINT_EVERY = 2
 
 
 def group_key(group: SeedGroup) -> str:
