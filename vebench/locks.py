@@ -49,7 +49,10 @@ def owner() -> dict:
 def _try_flock(path: Path, blocking: bool) -> int | None:
     """An open fd of `path` holding an exclusive flock, or None if another holds it."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+    except PermissionError:  # another user's lock file: flock needs only a read fd
+        fd = os.open(path, os.O_RDONLY)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
     except OSError as exc:
@@ -67,8 +70,9 @@ class Claim:
         self.dir = group_dir(out, key)
         self.key = key
         self._fd = fd
-        os.ftruncate(fd, 0)
-        os.write(fd, json.dumps(owner()).encode())
+        with contextlib.suppress(OSError):  # read-only: another user's file keeps its text
+            os.ftruncate(fd, 0)
+            os.write(fd, json.dumps(owner()).encode())
 
     def release(self) -> None:
         if self._fd is not None:
