@@ -23,20 +23,7 @@ from vebench.cli import app
 
 def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
     out, cache = tmp_path / "out", tmp_path / "cache"
-    result = CliRunner().invoke(
-        app,
-        [
-            "run",
-            str(tiny),
-            "--scale",
-            "smoke",
-            "--out",
-            str(out),
-            "--cache-dir",
-            str(cache),
-            "--dry-run",
-        ],
-    )
+    result = CliRunner().invoke(app, vebench_run(tiny, out, cache, "--dry-run")[1:])
     assert result.exit_code == 0, result.output
     assert "[1/2] sac H=0 P=1 on point_mass, seeds 0,1: train seeds 0,1" in result.output
     assert "[2/2] sac-retrace H=2 P=1 on point_mass, seeds 0,1: train seeds 0,1" in result.output

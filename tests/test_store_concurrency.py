@@ -199,7 +199,9 @@ def test_sacct_array_ids_expand_to_their_tasks():
     assert _expand("12_[0-2,5%4]") == ["12_0", "12_1", "12_2", "12_5"]
 
 
-def test_status_counts_runs_by_state_from_store_claims_and_jobs(tiny, reference, tmp_path):
+def test_status_counts_runs_by_state_from_store_claims_and_jobs(
+    tiny, reference, tmp_path, monkeypatch
+):
     """The tiny suite's store with group 1 done; then group 2 claimed by a live process
     (running), its job pending (queued), its job cancelled (failed, with the log), nothing
     (missing)."""
@@ -230,14 +232,10 @@ def test_status_counts_runs_by_state_from_store_claims_and_jobs(tiny, reference,
     results.atomic_write(locks.group_dir(out, group_key(g2)) / "slurm.json", json.dumps(record))
     for state, counted in (("PENDING", "queued"), ("CANCELLED", "failed")):
         slurm_states = {"7_1": state}
-        original = slurm.job_states
-        slurm.job_states = lambda ids, s=slurm_states: {i: s[i] for i in ids if i in s}
-        status.shutil.which = lambda name: "/usr/bin/" + name
-        try:
+        with monkeypatch.context() as patch:  # the scheduler, as if Slurm were here
+            patch.setattr(slurm, "job_states", lambda ids: {i: slurm_states[i] for i in ids})
+            patch.setattr(status.shutil, "which", lambda name: "/usr/bin/" + name)
             c, details = counts()
-        finally:
-            slurm.job_states = original
-            status.shutil.which = shutil.which
         assert c[counted] == 2 and c["missing"] == 0, (state, c)
         if counted == "failed":
             assert details == [

@@ -420,7 +420,7 @@ def _submit(scale, out: Path, source: str, given: dict) -> None:
     jobs = sub.submitted + [(g, jid) for g, jid, _ in sub.queued]
     on_sigterm_interrupt()
     try:
-        final = slurm.wait(out, jobs, echo)
+        final = slurm.wait(jobs, echo)
     except KeyboardInterrupt as exc:
         interrupted(exc, f"the jobs go on in Slurm; see them with `vebench status {out}`")
     from vebench import results, runner

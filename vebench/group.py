@@ -42,12 +42,8 @@ def group_key(group: SeedGroup) -> str:
 def run_status(out: Path, run_id: str) -> str | None:
     """The recorded status of one run of store `out` whose files pass the store's check, else
     None (not recorded, or damaged). Reads that run's files only."""
-    try:
-        row = json.loads((Path(out) / "runs" / f"{run_id}.json").read_text())
-        results._checked_metrics(run_id, row, Path(out) / "metrics" / f"{run_id}.csv")
-    except (OSError, ValueError, UnicodeDecodeError):
-        return None
-    return row.get("status") if isinstance(row, dict) else None
+    loaded = results.read_checked_run(out, run_id)
+    return None if loaded is None else loaded[0].get("status")
 
 
 def missing_seeds(group: SeedGroup, out: Path) -> tuple[int, ...]:

@@ -140,14 +140,15 @@ class StoreContents:
     damaged: list[Damage]
 
 
-def _checked_metrics(run_id: str, row: dict, path: Path) -> pd.DataFrame:
+def _checked_metrics(run_id: str, row: dict, path: Path, raw: bytes | None = None) -> pd.DataFrame:
     """The run's metrics, or ValueError saying why they cannot be trusted. The row records the
     metrics file's row count and SHA-256 (written after the file, so a row vouches for the
     file); rows of older stores without them are checked for being a parseable, numeric
     table of that run."""
-    if not path.is_file():
-        raise ValueError("metrics file missing")
-    raw = path.read_bytes()
+    if raw is None:
+        if not path.is_file():
+            raise ValueError("metrics file missing")
+        raw = path.read_bytes()
     if "metrics_sha256" in row and hashlib.sha256(raw).hexdigest() != row["metrics_sha256"]:
         raise ValueError("metrics file does not match the checksum in its run record")
     try:
@@ -166,6 +167,21 @@ def _checked_metrics(run_id: str, row: dict, path: Path) -> pd.DataFrame:
     if (table.run_id != run_id).any():
         raise ValueError("rows of another run")
     return table.assign(env_step=numeric.env_step.astype("int64"), value=numeric.value)
+
+
+def read_checked_run(out: Path, run_id: str) -> tuple[dict, bytes] | None:
+    """One run's record and metrics file (bytes) when both pass the store's check, else None
+    (not recorded, or damaged). Reads that run's two files only, each once."""
+    try:
+        row = json.loads((Path(out) / "runs" / f"{run_id}.json").read_text())
+        path = Path(out) / "metrics" / f"{run_id}.csv"
+        raw = path.read_bytes()
+        if not isinstance(row, dict):
+            return None
+        _checked_metrics(run_id, row, path, raw)
+    except (OSError, ValueError, UnicodeDecodeError):
+        return None
+    return row, raw
 
 
 def read_store(out: Path) -> StoreContents:

@@ -280,7 +280,7 @@ def submit_scale(
 
 
 def wait(
-    out: Path, groups: list[tuple[SeedGroup, str]], echo: Callable[[str], None], poll_s=5.0
+    groups: list[tuple[SeedGroup, str]], echo: Callable[[str], None], poll_s=5.0
 ) -> dict[str, str]:
     """Wait until none of the jobs `groups` (group, job id) is queued or running; echo each
     state change. Returns the final state of each job id."""

@@ -82,17 +82,6 @@ def _header_of(path: Path) -> list[str]:
         return f.readline().decode().rstrip("\n").split(",")
 
 
-def _load_run(out: Path, run_id: str) -> tuple[dict, bytes] | None:
-    """A run's record and metrics bytes if both pass the store's check, else None."""
-    try:
-        row = json.loads((out / "runs" / f"{run_id}.json").read_text())
-        raw = (out / "metrics" / f"{run_id}.csv").read_bytes()
-        results._checked_metrics(run_id, row, out / "metrics" / f"{run_id}.csv")
-    except (OSError, ValueError, UnicodeDecodeError):
-        return None
-    return row, raw
-
-
 def rebuild(out: Path) -> None:
     """Write both tables and the log afresh from the per-run files that pass their checks
     (cost: the whole store). Call with the store lock held."""
@@ -176,7 +165,7 @@ def _append_locked(out: Path, run_ids: list[str]) -> None:
     known = {e["run_id"]: e["sha"] for e in log if e["run_id"]}
     new = []
     for run_id in dict.fromkeys(run_ids):
-        loaded = _load_run(out, run_id)
+        loaded = results.read_checked_run(out, run_id)
         if loaded is None:
             continue
         row, raw = loaded
