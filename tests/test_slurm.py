@@ -160,7 +160,14 @@ def test_scancel_mid_run_then_the_same_command_completes_without_duplicates(
     assert "0 submitted" in twice.stderr and len(job_records(out)) == 1
     subprocess.run(["scancel", job], check=True, timeout=60)
     wait_for(lambda: "CANCELLED" in sacct(job)[0], f"job {job} cancelled", 120)
-    cancelled = status(out)
+
+    # sacct says CANCELLED while the job's process may still be dying (the step is COMPLETING
+    # and its claim held, so the group still reads as running); Slurm kills it within KillWait.
+    def failed_status() -> str:
+        shown = status(out)
+        return shown if "2 failed" in shown else ""
+
+    cancelled = wait_for(failed_status, "the cancelled job's claim to be freed", 180)
     print(cancelled)
     assert "2 failed" in cancelled and f"Slurm job {job} CANCELLED; log " in cancelled
     assert not list((out / "runs").glob("*.json"))
