@@ -111,3 +111,42 @@ def test_step_and_reset_keeps_true_successor_and_truncates():
     assert flags == [False, False, True]
     assert int(state.t) == 0  # reset after the time limit
     assert not np.allclose(tr.next_obs, state.obs)  # stored successor is not the reset obs
+
+
+def test_a_brax_env_traces_its_physics_once_per_shape_across_programs():
+    """Brax's step, reset and restore are jitted once per environment, so the several programs
+    that call them (prefill, interval, evaluate, diagnostics) trace the physics once per shape
+    and not at every call; the values are those of the functions called without the jit."""
+    env = make_env("hopper", variant="paper")
+    traced = {"step": 0, "reset": 0}
+    brax_step, brax_reset = env._env.step, env._env.reset
+
+    def counted(name, fn):
+        def wrapper(*args):
+            traced[name] += 1
+            return fn(*args)
+
+        return wrapper
+
+    env._env.step, env._env.reset = counted("step", brax_step), counted("reset", brax_reset)
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    action = jnp.full((env.action_size,), 0.3)
+
+    def two_steps(key):
+        state = env.reset(key)
+        return env.step(env.step(state, action)[0], action)
+
+    first = jax.jit(two_steps)(keys[0])
+    # Once per abstract signature: a reset state and a stepped one differ in weak types.
+    assert traced == {"step": 2, "reset": 1}
+    batched = jax.jit(jax.vmap(two_steps))(keys)
+    again = jax.jit(lambda k: env.step(env.reset(k), -action))(keys[1])
+    assert traced == {"step": 2, "reset": 1}  # the other programs traced no physics
+    env._env.step, env._env.reset = brax_step, brax_reset
+    state = env._reset_uncached(keys[0])
+    expected = env._step_uncached(env._step_uncached(state, action)[0], action)
+    for got in (first, jax.tree.map(lambda x: x[0], batched)):
+        np.testing.assert_allclose(got[0].obs, expected[0].obs, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(got[1], expected[1], rtol=1e-6, atol=1e-6)
+    expected = env._step_uncached(env._reset_uncached(keys[1]), -action)
+    np.testing.assert_allclose(again[0].obs, expected[0].obs, rtol=1e-6, atol=1e-6)
