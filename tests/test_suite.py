@@ -49,9 +49,9 @@ COUNTS = {
     ("discount-ablation", "cpu"): (4 * 5, 4 * 5 * 3),
     ("discount-ablation", "smoke"): (2 * 2, 8),
     # target-variance: one plain SAC run per environment with the target analysis; the paper's
-    # figure is one training run (one seed).
+    # figure is one training run (one seed); the cpu scale has 3, the fewest for a verdict.
     ("target-variance", "paper"): (5, 5),
-    ("target-variance", "cpu"): (1, 2),
+    ("target-variance", "cpu"): (1, 3),
     ("target-variance", "smoke"): (1, 2),
     # 7 method rows x 2 seeds.
     ("smoke", "smoke"): (7, 14),
