@@ -5,6 +5,8 @@ the same action must reproduce the real environment's step (observation, reward,
 next physics state) within TOLERANCE, for every environment of the study.
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -12,6 +14,7 @@ import pytest
 
 from vebench.dynamics import OracleDynamics
 from vebench.envs import ENV_DEFAULTS, VARIANTS, default_backend, make_env
+from vebench.envs.brax_env import BraxEnv
 from vebench.envs.core import step_and_reset
 
 STUDY_ENVS = ["inverted_pendulum", "cartpole_swingup", "hopper", "walker2d", "halfcheetah"]
@@ -119,7 +122,6 @@ def test_a_brax_env_traces_its_physics_once_per_shape_across_programs():
     and not at every call; the values are those of the functions called without the jit."""
     env = make_env("hopper", variant="paper")
     traced = {"step": 0, "reset": 0}
-    brax_step, brax_reset = env._env.step, env._env.reset
 
     def counted(name, fn):
         def wrapper(*args):
@@ -128,7 +130,8 @@ def test_a_brax_env_traces_its_physics_once_per_shape_across_programs():
 
         return wrapper
 
-    env._env.step, env._env.reset = counted("step", brax_step), counted("reset", brax_reset)
+    # This env's own Brax instance: the counters leave no other test's env touched.
+    env._env.step, env._env.reset = counted("step", env._env.step), counted("reset", env._env.reset)
     keys = jax.random.split(jax.random.PRNGKey(0), 3)
     action = jnp.full((env.action_size,), 0.3)
 
@@ -142,11 +145,11 @@ def test_a_brax_env_traces_its_physics_once_per_shape_across_programs():
     batched = jax.jit(jax.vmap(two_steps))(keys)
     again = jax.jit(lambda k: env.step(env.reset(k), -action))(keys[1])
     assert traced == {"step": 2, "reset": 1}  # the other programs traced no physics
-    env._env.step, env._env.reset = brax_step, brax_reset
-    state = env._reset_uncached(keys[0])
-    expected = env._step_uncached(env._step_uncached(state, action)[0], action)
+    unjitted_step = functools.partial(BraxEnv.step, env)
+    state = BraxEnv.reset(env, keys[0])
+    expected = unjitted_step(unjitted_step(state, action)[0], action)
     for got in (first, jax.tree.map(lambda x: x[0], batched)):
         np.testing.assert_allclose(got[0].obs, expected[0].obs, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(got[1], expected[1], rtol=1e-6, atol=1e-6)
-    expected = env._step_uncached(env._reset_uncached(keys[1]), -action)
+    expected = unjitted_step(BraxEnv.reset(env, keys[1]), -action)
     np.testing.assert_allclose(again[0].obs, expected[0].obs, rtol=1e-6, atol=1e-6)

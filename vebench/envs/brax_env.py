@@ -85,12 +85,15 @@ class BraxEnv(Env):
         self._terminated = TERMINATION_FNS[(variant, name)]
         self._control_steps = 1 if variant == "paper" else action_repeat
         # Each program (prefill, interval, evaluate, the diagnostics) calls the physics several
-        # times; as jitted functions they are traced once per shape and reused, not retraced
+        # times; jitted, these methods are traced once per signature and reused, not retraced
         # at every call (Hopper's interval program took 17 s of tracing without this). XLA
-        # inlines them, so the compiled programs are the same.
-        self._step = jax.jit(self._step_uncached)
-        self._reset = jax.jit(self._reset_uncached)
-        self._restore = jax.jit(self._restore_uncached)
+        # inlines them, so the compiled programs are the same. `BraxEnv.step(env, ...)` is the
+        # method without the jit.
+        self.step, self.reset, self.restore = (
+            jax.jit(self.step),
+            jax.jit(self.reset),
+            jax.jit(self.restore),
+        )
 
     @property
     def obs_size(self) -> int:
@@ -114,19 +117,10 @@ class BraxEnv(Env):
         return float(self._env.dt) * self._control_steps
 
     def reset(self, key: jax.Array) -> EnvState:
-        return self._reset(key)
-
-    def step(self, state: EnvState, action: jax.Array):
-        return self._step(state, action)
-
-    def restore(self, q: jax.Array, qd: jax.Array) -> EnvState:
-        return self._restore(q, qd)
-
-    def _reset_uncached(self, key: jax.Array) -> EnvState:
         sim = self._env.reset(key)
         return EnvState(sim=sim, obs=sim.obs, t=jnp.zeros((), jnp.int32))
 
-    def _step_uncached(self, state: EnvState, action: jax.Array):
+    def step(self, state: EnvState, action: jax.Array):
         def control_step(carry, _):
             sim, total, done = carry
             nxt = self._env.step(sim, action)
@@ -147,7 +141,7 @@ class BraxEnv(Env):
     def physics(self, state: EnvState):
         return state.sim.pipeline_state.q, state.sim.pipeline_state.qd
 
-    def _restore_uncached(self, q: jax.Array, qd: jax.Array) -> EnvState:
+    def restore(self, q: jax.Array, qd: jax.Array) -> EnvState:
         # Brax's reset builds the metrics/info containers each env's step expects; we take that
         # structure (zeroed) and replace the physics. The unused reset physics is dead code to XLA.
         template = self._env.reset(jax.random.PRNGKey(0))
