@@ -11,7 +11,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 STORE, REPORT = Path("results") / "cpu", Path("reports") / "cpu"
-TABLES = ("claims.csv", "claims_cells.csv", "summary.csv", "time_table.csv", "provenance.csv")
+TABLES = (
+    "claims.csv",
+    "claims_cells.csv",
+    "summary.csv",
+    "time_table.csv",
+    "provenance.csv",
+    "coverage.csv",
+)
 VEBENCH = Path(sys.executable).parent / "vebench"
 
 

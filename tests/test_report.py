@@ -35,49 +35,57 @@ def wall(spec: RunSpec) -> float:
 
 
 def add_group(
-    out, spec: RunSpec, final_of_seed, diverged_seed=None, extra=None, wall_s=None
+    out,
+    spec: RunSpec,
+    final_of_seed,
+    diverged_seed=None,
+    extra=None,
+    wall_s=None,
+    seeds=SEEDS,
+    tags=None,
 ) -> None:
     """Write one seed group through the store. Each run's learning curve rises linearly to its
-    final return; `extra` adds metrics: name -> value(seed, step index)."""
+    final return; `extra` adds metrics: name -> value(seed, step index); `tags`: the run rows'
+    suite and scale (default a synthetic suite that no file defines)."""
     spec = spec.resolve()
-    finals = np.array([final_of_seed(s) for s in SEEDS])
+    finals = np.array([final_of_seed(s) for s in seeds])
     ramp = (np.arange(1, len(STEPS) + 1) / len(STEPS))[:, None]
     metrics = {
-        "env_steps": np.repeat(STEPS[:, None], len(SEEDS), 1).astype(float),
+        "env_steps": np.repeat(STEPS[:, None], len(seeds), 1).astype(float),
         "eval_return": ramp * finals[None],
-        "diverged": np.zeros((len(STEPS), len(SEEDS))),
-        "diverged_step": np.full((len(STEPS), len(SEEDS)), -1.0),
-        "critic_grad_mean": np.full((len(STEPS), len(SEEDS)), 0.1 * (1 + spec.horizon)),
-        "critic_grad_std": np.ones((len(STEPS), len(SEEDS))),
-        "actor_grad_mean": np.zeros((len(STEPS), len(SEEDS))),
-        "actor_grad_std": np.ones((len(STEPS), len(SEEDS))),
+        "diverged": np.zeros((len(STEPS), len(seeds))),
+        "diverged_step": np.full((len(STEPS), len(seeds)), -1.0),
+        "critic_grad_mean": np.full((len(STEPS), len(seeds)), 0.1 * (1 + spec.horizon)),
+        "critic_grad_std": np.ones((len(STEPS), len(seeds))),
+        "actor_grad_mean": np.zeros((len(STEPS), len(seeds))),
+        "actor_grad_std": np.ones((len(STEPS), len(seeds))),
         # the learned model's error shrinks along training; NaN without one (as recorded)
         "model_error": (
-            np.full((len(STEPS), len(SEEDS)), np.nan)
+            np.full((len(STEPS), len(seeds)), np.nan)
             if spec.model != "learned"
-            else np.linspace(1.0, 0.1, len(STEPS))[:, None].repeat(len(SEEDS), 1)
+            else np.linspace(1.0, 0.1, len(STEPS))[:, None].repeat(len(seeds), 1)
         ),
         "model_error_h": (
-            np.full((len(STEPS), len(SEEDS)), np.nan)
+            np.full((len(STEPS), len(seeds)), np.nan)
             if spec.model != "learned"
-            else np.full((len(STEPS), len(SEEDS)), 0.5 * (1 + spec.horizon))
+            else np.full((len(STEPS), len(seeds)), 0.5 * (1 + spec.horizon))
         ),
     }
     if diverged_seed is not None:  # diverges in the last interval, one step after the one before
-        metrics["diverged"][-1, SEEDS.index(diverged_seed)] = 1.0
-        metrics["diverged_step"][-1, SEEDS.index(diverged_seed)] = STEPS[-2] + 1
+        metrics["diverged"][-1, seeds.index(diverged_seed)] = 1.0
+        metrics["diverged_step"][-1, seeds.index(diverged_seed)] = STEPS[-2] + 1
     for name, fn in (extra or {}).items():
-        metrics[name] = np.array([[fn(s, i) for s in SEEDS] for i in range(len(STEPS))], float)
+        metrics[name] = np.array([[fn(s, i) for s in seeds] for i in range(len(STEPS))], float)
     wall_s = wall(spec) if wall_s is None else wall_s
-    result = TrainResult(list(SEEDS), metrics, compile_s=20.0, phase_s={"train": wall_s - 20})
+    result = TrainResult(list(seeds), metrics, compile_s=20.0, phase_s={"train": wall_s - 20})
     rows = run_rows(
         spec,
-        list(SEEDS),
+        list(seeds),
         result,
         started="2026-12-14T00:00:00+00:00",
         wall_s=wall_s,
         prov=PROV,
-        tags={"suite": "synthetic", "scale": "test"},
+        tags=tags or {"suite": "synthetic", "scale": "test"},
     )
     tidy = tidy_metrics(result, [r["run_id"] for r in rows])
     for row in rows:
@@ -286,8 +294,11 @@ def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
         "divergence",
     }
     assert rep.missing == [
-        "discount_ablation: no setting run at two or more discounts (suite discount-ablation)"
+        "discount_ablation: no setting run at two or more discounts (suite discount-ablation)",
+        "coverage of synthetic/test: plan unknown (no suite 'synthetic' in the repository or on "
+        "disk)",
     ]
+    assert "coverage" not in rep.tables
     horizon = rep.figures["horizon_sac"][0]
     assert len(horizon.axes) == 2  # final return, AUC
     legend = [t.get_text() for t in horizon.axes[0].get_legend().get_texts()]
@@ -400,6 +411,75 @@ def test_report_of_an_empty_or_partial_dir_says_what_is_missing(tmp_path):
     assert "learning_curves_sac" not in rep.figures  # nothing beyond H = 0 to draw
     write.write(rep, tmp_path / "r2")
     assert "Missing" in (tmp_path / "r2" / "report.md").read_text()
+
+
+COVERAGE_SUITE = """
+description = "point mass: plain SAC and Retrace at H = 1, 2"
+seeds = 2
+[fixed]
+env = "point_mass"
+[grid]
+horizon = [0, 1, 2]
+[[methods]]
+expansion = "retrace"
+[scales.smoke]
+"""
+
+
+def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_run(tmp_path):
+    from vebench import suite as suites
+    from vebench.report import coverage
+
+    path = tmp_path / "cover.toml"
+    path.write_text(COVERAGE_SUITE)
+    plan = suites.load(str(path)).scale("smoke")
+    assert [g.label for g in plan.groups] == [
+        "sac H=0 P=1 on point_mass",
+        "sac-retrace H=1 P=1 on point_mass",
+        "sac-retrace H=2 P=1 on point_mass",
+    ]
+    tags = {"suite": "cover", "scale": "smoke", "suite_source": str(path)}
+    store = tmp_path / "store"
+    add_group(store, plan.groups[0].spec, lambda s: 10.0, seeds=(0, 1), tags=tags)
+    # one of H=1's two seeds, and it diverged: a result, so recorded; its group is not done
+    add_group(store, plan.groups[1].spec, lambda s: 5.0, diverged_seed=0, seeds=(0,), tags=tags)
+    res = data.load(store)
+    assert sorted(res.runs.status) == ["complete", "complete", "diverged"]
+    table, notes = coverage.coverage(res.runs)
+    assert notes == []
+    assert table.to_dict("records") == [
+        {
+            "suite": "cover",
+            "scale": "smoke",
+            "env": "point_mass",
+            "groups": 3,
+            "groups_done": 1,
+            "runs": 6,
+            "runs_done": 3,
+            "still_to_run": "sac-retrace H=1,2 P=1",
+        }
+    ]
+    rep = write.build(res, "store")
+    write.write(rep, tmp_path / "report")
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert md.index("## coverage") < md.index("## summary")
+    assert "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | sac-retrace H=1,2 P=1 |" in md
+    path.unlink()  # a suite no longer on disk: its plan is unknown, and the report says so
+    table, notes = coverage.coverage(res.runs)
+    assert table.empty and notes == [
+        "coverage of cover/smoke: plan unknown (no suite 'cover' in the repository or on disk)"
+    ]
+
+
+def test_coverage_merges_labels_that_differ_only_in_h():
+    from vebench.report.coverage import compact
+
+    labels = ["sac H=0 P=1", "sac-ce-oracle H=1 P=1 d=0.8", "sac-ce-oracle H=10 P=1 d=0.8"]
+    labels += ["sac-ce-oracle H=3 P=1 d=0.9", "no horizon here"]
+    assert compact(labels) == (
+        "sac H=0 P=1; sac-ce-oracle H=1,10 P=1 d=0.8; sac-ce-oracle H=3 P=1 d=0.9; no horizon here"
+    )
+    assert compact([]) == ""
 
 
 def test_a_run_in_two_stores_counts_once(tmp_path):

@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 
 from vebench import results
-from vebench.report import claims, data, figures, stats, timetable
+from vebench.report import claims, coverage, data, figures, stats, timetable
 from vebench.report.markdown import markdown_table
 
 
@@ -199,6 +199,15 @@ def build(res: data.Results, source: str) -> Report:
     times = timetable.with_paper(timetable.measured(per_run))
     rep.tables["time_table"] = (times, timetable.NOTE + timetable.PAPER_NOTE)
     rep.tables["provenance"] = (provenance_table(res.runs), "where every run comes from")
+    plan, notes = coverage.coverage(res.runs)
+    rep.missing.extend(notes)
+    if not plan.empty:
+        rep.tables["coverage"] = (
+            plan,
+            "how much of each suite's plan these results hold, per environment: seed groups "
+            "and runs recorded (complete or diverged) of the plan's, and the groups still to "
+            "run (`vebench run SUITE --scale SCALE --out DIR` trains them)",
+        )
     failed = res.runs[res.runs.status == "failed"]
     for _, row in failed.iterrows():
         first = str(row.get("error", "")).splitlines()[0] if row.get("error") else "?"
@@ -250,8 +259,8 @@ STYLE = (
 def write(rep: Report, out: Path) -> Path:
     """Write `rep` into `out` (files of an earlier report there are replaced); returns the
     path of index.html. The page reads in the order a person asks: the claims, what is
-    missing, the figures (the paper's layout: method rows by environment columns), then the
-    tables behind them and the provenance."""
+    missing and how much of each suite's plan is run, the figures (the paper's layout: method
+    rows by environment columns), then the tables behind them and the provenance."""
     out = Path(out)
     pngs = {name: _png(fig) for name, (fig, _) in rep.figures.items()}
     md = ["# vebench report", f"results: `{rep.source}`", ""]
@@ -279,6 +288,8 @@ def write(rep: Report, out: Path) -> Path:
             + "".join(f"<li>{html.escape(m)}</li>" for m in rep.missing)
             + "</ul>"
         )
+    if "coverage" in rep.tables:
+        table_section("coverage")
     for name, (_, caption) in rep.figures.items():
         results.atomic_write(out / f"{name}.png", pngs[name])
         md += [f"## {name}", caption, "", f"![{name}]({name}.png)", ""]

@@ -1,0 +1,103 @@
+"""How much of each suite's plan the results hold: for every suite and scale named in the run
+rows, per environment, the plan's seed groups and runs and how many of them are recorded, and
+the groups still to run (so a report says what it does not show, not only what it shows).
+
+A suite's plan is the repository's suite of that name (`vebench.suite.available()`), so a
+report reads the same on every machine; a suite that is not packaged is read from the
+`suite_source` path its runs recorded, where that file still exists. A run counts as recorded
+when its row is complete or diverged (a diverged run is a result); failed runs are to run.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pandas as pd
+
+from vebench import suite as suites
+
+COLUMNS = [
+    "suite",
+    "scale",
+    "env",
+    "groups",
+    "groups_done",
+    "runs",
+    "runs_done",
+    "still_to_run",
+]
+RECORDED = ("complete", "diverged")
+
+
+def _plan_source(name: str, sources: pd.Series) -> str | None:
+    """The suite file behind suite `name`: the packaged one, else a recorded path that exists."""
+    if name in suites.available():
+        return name
+    for source in sorted(set(sources.dropna().astype(str))):
+        if source.endswith(".toml") and Path(source).is_file():
+            return source
+    return None
+
+
+def compact(labels: list[str]) -> str:
+    """Group labels that differ only in H: ['sac H=1 P=1 on ip', 'sac H=3 P=1 on ip'] ->
+    'sac H=1,3 P=1 on ip'; groups in first-seen order, joined by '; '."""
+    merged: dict[str, list[str]] = {}
+    for label in labels:
+        found = re.search(r"\bH=(\d+)\b", label)
+        if found is None:
+            merged.setdefault(label, [])
+            continue
+        key = label[: found.start()] + "H={}" + label[found.end() :]
+        merged.setdefault(key, []).append(found.group(1))
+    return "; ".join(k.format(",".join(hs)) if hs else k for k, hs in merged.items())
+
+
+def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+    """runs: one row per run with run_id, status, suite, scale (and suite_source where
+    recorded). Returns (table with `COLUMNS`, one row per suite, scale and environment of its
+    plan; notes on suites whose plan cannot be read)."""
+    if runs.empty or "suite" not in runs.columns or "scale" not in runs.columns:
+        return pd.DataFrame(columns=COLUMNS), []
+    recorded = set(runs.run_id[runs.status.isin(RECORDED)].astype(str))
+    sources = runs.get("suite_source", pd.Series(index=runs.index, dtype=object))
+    tagged = runs.assign(_source=sources).dropna(subset=["suite", "scale"])
+    rows, notes = [], []
+    for (name, scale_name), g in tagged.groupby(["suite", "scale"], sort=True):
+        if not str(name) or not str(scale_name):
+            continue
+        source = _plan_source(str(name), g._source)
+        try:
+            if source is None:
+                raise suites.SuiteError(f"no suite {name!r} in the repository or on disk")
+            scale = suites.load(source).scale(str(scale_name))
+        except suites.SuiteError as exc:
+            notes.append(f"coverage of {name}/{scale_name}: plan unknown ({exc})")
+            continue
+        by_env: dict[str, list] = {}
+        for group in scale.groups:
+            by_env.setdefault(group.spec.env, []).append(group)
+        for env, groups in by_env.items():
+            done = [sum(r in recorded for r in grp.run_ids()) for grp in groups]
+            rows.append(
+                {
+                    "suite": name,
+                    "scale": scale_name,
+                    "env": env,
+                    "groups": len(groups),
+                    "groups_done": sum(
+                        d == len(grp.seeds) for d, grp in zip(done, groups, strict=True)
+                    ),
+                    "runs": sum(len(grp.seeds) for grp in groups),
+                    "runs_done": sum(done),
+                    "still_to_run": compact(
+                        [
+                            grp.label.replace(f" on {env}", "")
+                            for d, grp in zip(done, groups, strict=True)
+                            if d < len(grp.seeds)
+                        ]
+                    ),
+                }
+            )
+    return pd.DataFrame(rows, columns=COLUMNS), notes
