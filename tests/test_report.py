@@ -482,6 +482,25 @@ def test_coverage_merges_labels_that_differ_only_in_h():
     assert compact([]) == ""
 
 
+def test_a_report_written_again_removes_its_own_files_that_it_no_longer_writes(worlds, tmp_path):
+    out = tmp_path / "report"
+    write.write(write.build(worlds["holds"], "holds"), out)
+    assert (out / "target_variance.png").is_file()
+    (out / "notes.txt").write_text("the user's own file")
+    add_group(tmp_path / "partial", RunSpec(env="inverted_pendulum"), lambda s: 900 + noise(s))
+    rep = write.build(data.load(tmp_path / "partial"), "partial")  # H = 0 only: no figures
+    write.write(rep, out)
+    left = sorted(p.name for p in out.iterdir())
+    assert not list(out.glob("*.png"))  # every figure of the first report is gone
+    assert left == sorted(
+        [write.MANIFEST, "notes.txt", "report.md", "index.html"]
+        + [f"{name}.csv" for name in rep.tables]
+    )
+    assert (out / write.MANIFEST).read_text().split() == sorted(
+        ["report.md", "index.html"] + [f"{name}.csv" for name in rep.tables]
+    )
+
+
 def test_a_run_in_two_stores_counts_once(tmp_path):
     spec = RunSpec(env="inverted_pendulum").resolve()
     for store in ("a", "b"):

@@ -5,6 +5,9 @@ OUT/index.html      one self-contained page: every figure (embedded), every tabl
 OUT/report.md       the same tables in Markdown, the figures linked
 OUT/*.png           the figures
 OUT/*.csv           the tables (numbers unrounded)
+OUT/.vebench-report the names of the files above, so that the next report written into OUT
+                    removes those it does not write again (a figure whose data is gone must
+                    not stay beside the page); files of anything else in OUT are left alone
 """
 
 from __future__ import annotations
@@ -256,6 +259,18 @@ STYLE = (
 )
 
 
+MANIFEST = ".vebench-report"
+
+
+def _previous_files(out: Path) -> set[str]:
+    """The files the report last written into `out` wrote (none if it has no manifest)."""
+    try:
+        names = (out / MANIFEST).read_text().split("\n")
+    except (OSError, UnicodeDecodeError):
+        return set()
+    return {n for n in names if n and "/" not in n and n != MANIFEST}
+
+
 def write(rep: Report, out: Path) -> Path:
     """Write `rep` into `out` (files of an earlier report there are replaced); returns the
     path of index.html. The page reads in the order a person asks: the claims, what is
@@ -308,4 +323,10 @@ def write(rep: Report, out: Path) -> Path:
         f"<style>{STYLE}</style></head><body>" + "".join(body) + SELF_CHECK + "</body></html>"
     )
     results.atomic_write(out / "index.html", page)
+    written = {p.name for p in out.glob("*.png") if p.stem in rep.figures}
+    written |= {f"{name}.csv" for name in rep.tables} | {"report.md", "index.html"}
+    stale = _previous_files(out) - written
+    results.atomic_write(out / MANIFEST, "".join(f"{n}\n" for n in sorted(written)))
+    for name in sorted(stale):
+        (out / name).unlink(missing_ok=True)
     return out / "index.html"
