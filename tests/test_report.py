@@ -346,6 +346,12 @@ def test_discount_ablation_figure(tmp_path):
             ),
             lambda s: 600 + noise(s),
         )
+    # a method run at one discount only (the main grid's) gets no panel of its own
+    add_group(
+        tmp_path,
+        RunSpec(env="inverted_pendulum", discount=0.9, expansion="retrace", horizon=5),
+        lambda s: 550 + noise(s),
+    )
     fig = figures.discount_ablation(data.per_run(data.load(tmp_path)))
     assert len(fig.axes) == 1
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
