@@ -55,19 +55,18 @@ def compact(labels: list[str]) -> str:
 
 
 def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    """runs: one row per run with run_id, status, suite, scale (and suite_source where
-    recorded). Returns (table with `COLUMNS`, one row per suite, scale and environment of its
-    plan; notes on suites whose plan cannot be read)."""
-    if runs.empty or "suite" not in runs.columns or "scale" not in runs.columns:
+    """runs: one row per run with run_id, status, suite, scale and suite_source (as
+    `data.load` gives them). Returns (table with `COLUMNS`, one row per suite, scale and
+    environment of its plan; notes on suites whose plan cannot be read)."""
+    if runs.empty:
         return pd.DataFrame(columns=COLUMNS), []
     recorded = set(runs.run_id[runs.status.isin(RECORDED)].astype(str))
-    sources = runs.get("suite_source", pd.Series(index=runs.index, dtype=object))
-    tagged = runs.assign(_source=sources).dropna(subset=["suite", "scale"])
     rows, notes = [], []
+    tagged = runs.dropna(subset=["suite", "scale"])
     for (name, scale_name), g in tagged.groupby(["suite", "scale"], sort=True):
         if not str(name) or not str(scale_name):
             continue
-        source = _plan_source(str(name), g._source)
+        source = _plan_source(str(name), g.suite_source)
         try:
             if source is None:
                 raise suites.SuiteError(f"no suite {name!r} in the repository or on disk")
@@ -79,24 +78,19 @@ def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
         for group in scale.groups:
             by_env.setdefault(group.spec.env, []).append(group)
         for env, groups in by_env.items():
-            done = [sum(r in recorded for r in grp.run_ids()) for grp in groups]
+            done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
+            to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
             rows.append(
                 {
                     "suite": name,
                     "scale": scale_name,
                     "env": env,
                     "groups": len(groups),
-                    "groups_done": sum(
-                        d == len(grp.seeds) for d, grp in zip(done, groups, strict=True)
-                    ),
+                    "groups_done": len(groups) - len(to_run),
                     "runs": sum(len(grp.seeds) for grp in groups),
-                    "runs_done": sum(done),
+                    "runs_done": sum(done.values()),
                     "still_to_run": compact(
-                        [
-                            grp.label.replace(f" on {env}", "")
-                            for d, grp in zip(done, groups, strict=True)
-                            if d < len(grp.seeds)
-                        ]
+                        [grp.label.replace(f" on {env}", "") for grp in to_run]
                     ),
                 }
             )

@@ -30,6 +30,7 @@ SETTING_FIELDS = tuple(
 OPTIONAL_COLUMNS = {
     "suite": "unknown",
     "scale": "unknown",
+    "suite_source": "",
     "compile_s": np.nan,
     "first_update_s": np.nan,
     "env_steps": np.nan,

@@ -403,26 +403,16 @@ def discount_ablation(summary: pd.DataFrame):
     """Final return (IQM, 95% CI) against H, one line per discount, one panel per setting and
     method that was run at H > 0 at several discounts (a method of the setting's main grid run
     at one discount only has no panel, though its H = 0 runs are shared)."""
-
-    def ablated(g: pd.DataFrame, agent: str, exp: str, model: str, p: int) -> bool:
-        rows = g[
-            (g.agent == agent)
-            & (g.expansion == exp)
-            & (g.model == model)
-            & (g.particles == p)
-            & (g.horizon > 0)
-        ]
-        return rows.discount.nunique() >= 2
-
     panels = []
     for _, g in summary.groupby("setting_but_discount"):
-        if g.discount.nunique() < 2:
-            continue
+        at_h = g[g.horizon > 0].groupby(["agent", "expansion", "model", "particles"])
+        discounts = at_h.discount.nunique()
+        ablated = set(discounts[discounts >= 2].index)
         for agent in sorted(g.agent.unique()):
             panels += [
                 (g, agent, exp, model, p)
                 for exp, model, p in _rows(g, agent, False)
-                if ablated(g, agent, exp, model, p)
+                if (agent, exp, model, p) in ablated
             ]
     if not panels:
         return None

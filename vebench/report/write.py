@@ -281,9 +281,12 @@ def write(rep: Report, out: Path) -> Path:
     md = ["# vebench report", f"results: `{rep.source}`", ""]
     body = [f"<h1>vebench report</h1><p>results: <code>{html.escape(rep.source)}</code></p>"]
 
+    written = {"report.md", "index.html"}
+
     def table_section(name: str) -> None:
         df, caption = rep.tables[name]
         write_table(df, out / f"{name}.csv")
+        written.add(f"{name}.csv")
         shown = (
             timetable.wide(df, compare_paper=True) if name == "time_table" and not df.empty else df
         )  # the time table is shown as the paper's (H columns), kept long in CSV
@@ -307,6 +310,7 @@ def write(rep: Report, out: Path) -> Path:
         table_section("coverage")
     for name, (_, caption) in rep.figures.items():
         results.atomic_write(out / f"{name}.png", pngs[name])
+        written.add(f"{name}.png")
         md += [f"## {name}", caption, "", f"![{name}]({name}.png)", ""]
         encoded = base64.b64encode(pngs[name]).decode()
         body.append(
@@ -323,8 +327,6 @@ def write(rep: Report, out: Path) -> Path:
         f"<style>{STYLE}</style></head><body>" + "".join(body) + SELF_CHECK + "</body></html>"
     )
     results.atomic_write(out / "index.html", page)
-    written = {p.name for p in out.glob("*.png") if p.stem in rep.figures}
-    written |= {f"{name}.csv" for name in rep.tables} | {"report.md", "index.html"}
     stale = _previous_files(out) - written
     results.atomic_write(out / MANIFEST, "".join(f"{n}\n" for n in sorted(written)))
     for name in sorted(stale):
