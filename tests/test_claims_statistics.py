@@ -131,3 +131,64 @@ def test_cells_with_too_few_seeds_get_no_verdict_and_leave_the_pool():
     cells = _world_cells(rng, 2, 2, difference=0.0)
     assert all(c.verdict == "too few seeds (n = 2)" for c in cells)
     assert claims.claim_verdict(cells)[0] == "too few seeds (n = 2)"
+
+
+# Three DDPG-like configurations on one setting: two without spread (every seed at the ceiling,
+# every seed stuck) and two bimodal ones whose spread they borrow.
+CEILING, STUCK = np.full(3, 250.0), np.full(3, 4.0)
+BIMODAL_HI, BIMODAL_LO = np.array([4.0, 250.0, 250.0]), np.array([4.0, 4.0, 250.0])
+NO_SPREAD_WORLD = {
+    ("ip", "ddpg", "actor", "oracle", 1, 1): CEILING,
+    ("ip", "ddpg", "actor", "oracle", 1, 10): STUCK,
+    ("ip", "ddpg", "critic", "oracle", 1, 1): BIMODAL_HI,
+    ("ip", "ddpg", "critic", "oracle", 1, 3): BIMODAL_LO,
+    ("ip", "sac", "none", "none", 1, 0): np.array([240.0, 244.0, 248.0]),
+}
+
+
+def test_pooled_sd_by_hand():
+    # DDPG: each bimodal sample has mean 168 and squared deviations 164^2 + 2 * 82^2 = 40344,
+    # variance 20172 on 2 df; the two flat ones add 0 on 2 df each: 2 * 40344 / 8 = 10086.
+    # SAC: one sample, variance (16 + 0 + 16) / 2 = 16.
+    spread = claims.pooled_sd(NO_SPREAD_WORLD)
+    assert spread[("ip", "ddpg")] == pytest.approx(np.sqrt(10086.0))
+    assert spread[("ip", "sac")] == pytest.approx(4.0)
+
+
+def test_a_contrast_of_samples_without_spread_uses_the_given_spread():
+    # Without: the interval of 250 - 4 has zero width. With sd^2 = 10086 for both samples of
+    # 3: se^2 = 2 * 10086 / 3 = 6724 (se 82), Welch df = 6724^2 / (2 * 3362^2 / 2) = 4, half
+    # width t(0.975, 4) * 82 = 2.776445 * 82 = 227.668.
+    bare = stats.contrast([CEILING, STUCK], [1.0, -1.0])
+    assert (bare.lo, bare.hi) == (246.0, 246.0)
+    sd = np.sqrt(10086.0)
+    est = stats.contrast([CEILING, STUCK], [1.0, -1.0], [sd, sd])
+    assert est.se == pytest.approx(82.0) and est.df == pytest.approx(4.0)
+    assert est.lo == pytest.approx(246.0 - 227.668, abs=1e-3)
+    assert est.hi == pytest.approx(246.0 + 227.668, abs=1e-3)
+    # A sample with spread keeps its own; a sample without spread and without a given one
+    # leaves no spread anywhere: no interval (and no verdict), not a zero-width one.
+    assert stats.contrast([BIMODAL_HI, STUCK], [1.0, -1.0], [sd, float("nan")]).se == (
+        pytest.approx(np.sqrt(20172.0 / 3))
+    )
+    assert not stats.contrast([CEILING, STUCK], [1.0, -1.0], [np.nan, np.nan]).has_interval
+
+
+def test_a_cell_of_flat_configurations_says_whose_spread_it_used():
+    hi, lo = ("ip", "ddpg", "actor", "oracle", 1, 1), ("ip", "ddpg", "actor", "oracle", 1, 10)
+    comparison = claims.Comparison(
+        5, "ip: DDPG AE", "S(H=10) - S(H=1)", ((lo, 1.0), (hi, -1.0)), "below", 0.0, 250.0
+    )
+    spread = claims.pooled_sd(NO_SPREAD_WORLD)
+    cell = claims.evaluate(comparison, NO_SPREAD_WORLD, {}, "final return", spread)
+    assert cell.estimate.value == -246.0
+    assert cell.estimate.hi == pytest.approx(-246.0 + 227.668, abs=1e-3)
+    # p = t.cdf(-246 / 82, 4) = t.cdf(-3, 4) = 0.019971 < 0.025
+    assert cell.verdict == "supported"
+    assert cell.p_support == pytest.approx(0.019971, abs=1e-5)
+    assert "2 of 2 configurations without spread" in cell.note and "sd 100" in cell.note
+    # The pooled test over this one cell (oriented: negated, over the scale 250) borrows the
+    # same spread.
+    pool = claims.pooled([cell])
+    assert pool.estimate.lo == pytest.approx((246.0 - 227.668) / 250.0, abs=1e-5)
+    assert pool.verdict == "supported"

@@ -477,6 +477,42 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
     ]
 
 
+def test_coverage_counts_a_packaged_suite_made_of_another_suites_runs():
+    """model-accuracy's runs are diminishing-horizon's (same ids) and their rows name
+    diminishing-horizon: its coverage comes from the runs they share; a suite sharing none is
+    not listed."""
+    from vebench import suite as suites
+    from vebench.report import coverage
+
+    dh = suites.load("diminishing-horizon").scale("cpu")
+    ce = [g for g in dh.groups if g.label == "sac-ce-oracle H=1 P=1 on inverted_pendulum"]
+    ids = [r for g in ce for r in g.run_ids()]
+    assert len(ids) == 3
+    runs = pd.DataFrame(
+        {
+            "run_id": ids,
+            "status": "complete",
+            "suite": "diminishing-horizon",
+            "scale": "cpu",
+            "suite_source": None,
+        }
+    )
+    table, notes = coverage.coverage(runs)
+    assert notes == []
+    by = table.set_index(["suite", "env"])
+    # discount-ablation's discount-0.95 setting is diminishing-horizon's too; ddpg-determinism,
+    # particles and target-variance share no run with it
+    assert set(by.index.get_level_values("suite")) == {
+        "diminishing-horizon",
+        "discount-ablation",
+        "model-accuracy",
+    }
+    shared = by.loc[("model-accuracy", "inverted_pendulum")]
+    # model-accuracy at cpu on InvertedPendulum: 4 methods x 6 horizons of 3 seeds
+    assert (shared.groups, shared.groups_done, shared.runs, shared.runs_done) == (24, 1, 72, 3)
+    assert "sac-ce-oracle H=3,5,10,20,30 P=1" in shared.still_to_run
+
+
 def test_coverage_merges_labels_that_differ_only_in_h():
     from vebench.report.coverage import compact
 

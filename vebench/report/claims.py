@@ -8,6 +8,10 @@ simulation at 3, 5 and 9 seeds for normal, skewed, heavy-tailed and collapsing r
 used here). Claims 1-6 are tested twice, on two scores of a run (`SCORES`): its final return and
 its mean return over training (AUC), where faster learning shows when every method ends near the
 maximum. Diverged runs enter by the diverged-run rule (`data.scores`) and every cell counts them.
+A configuration whose seeds all score the same (three DDPG seeds at the return's ceiling) has
+no spread of its own to put in the interval, and zero would make the interval zero wide; it takes
+the pooled within-configuration spread of its agent on its setting (`pooled_sd`), and the cell's
+note says so.
 
 One verdict per claim, that does not drift with the number of cells: the claim's *pooled* test.
 Each cell's contrast is divided by its setting's return scale (the largest |IQM| of any
@@ -98,6 +102,7 @@ class Cell:
     comparison: Comparison | None = None
     samples: dict | None = None  # config key -> its scores, for the pooled test
     part: str = ""  # claims of two halves (7, 8): which half; each half is pooled on its own
+    spread: dict | None = None  # `pooled_sd` of the cell's score, for the pooled test
 
 
 def p_values(est: stats.Estimate, kind: str, threshold: float) -> tuple[float, float]:
@@ -140,6 +145,45 @@ def _scale(runs: pd.DataFrame, score: str) -> dict[str, float]:
     return {
         setting: max(float(np.abs(v).max()), 1e-8) for setting, v in iqms.groupby(level="setting")
     }
+
+
+def pooled_sd(scores: dict[tuple, np.ndarray]) -> dict[tuple, float]:
+    """(setting, agent) -> the pooled within-configuration standard deviation of its
+    configurations' scores, sqrt(sum_k (n_k - 1) s_k^2 / sum_k (n_k - 1)) over those with two or
+    more finite scores (those without spread count, with s_k = 0): the spread a configuration
+    of this agent on this setting has, for a configuration whose seeds all score the same
+    (`stats.contrast`'s no_spread_sd). NaN without such configurations."""
+    sums: dict[tuple, list[float]] = {}
+    for key, values in scores.items():
+        v = values[np.isfinite(values)]
+        if len(v) >= 2:
+            acc = sums.setdefault(key[:2], [0.0, 0.0])
+            acc[0] += (len(v) - 1) * float(np.var(v, ddof=1))
+            acc[1] += len(v) - 1
+    return {group: float(np.sqrt(ss / dof)) for group, (ss, dof) in sums.items()}
+
+
+def _no_spread_sd(keys, spread: dict[tuple, float] | None) -> list[float] | None:
+    if spread is None:
+        return None
+    return [spread.get(k[:2], float("nan")) for k in keys]
+
+
+def _no_spread_note(keys, scores, spread: dict[tuple, float] | None) -> str:
+    """Which of a contrast's configurations had no spread of their own, and what they used."""
+    if spread is None:
+        return ""
+    flat = [k for k in keys if len(v := scores[k][np.isfinite(scores[k])]) > 1 and np.ptp(v) == 0]
+    if not flat:
+        return ""
+    groups = sorted({k[:2] for k in flat})
+    used = "; ".join(
+        f"{a.upper()} on {s}: sd {spread.get((s, a), float('nan')):.3g}" for s, a in groups
+    )
+    return (
+        f"{len(flat)} of {len(keys)} configurations without spread (all seeds equal) use the "
+        f"pooled spread of their agent's configurations ({used})"
+    )
 
 
 def _curves(scores: dict[tuple, np.ndarray], agent: str, expansions: tuple[str, ...]):
@@ -278,8 +322,13 @@ def comparisons(scores, scale) -> list[Comparison]:
 
 
 # ----- evaluating them ----------------------------------------------------------------------
-def evaluate(c: Comparison, scores, diverged, score: str) -> Cell:
-    est = stats.contrast([scores[k] for k, _ in c.terms], [w for _, w in c.terms])
+def evaluate(c: Comparison, scores, diverged, score: str, spread=None) -> Cell:
+    """The cell of comparison `c`. spread: `pooled_sd(scores)`, for configurations whose seeds
+    all score the same (None: their zero spread is used as it is)."""
+    keys = [k for k, _ in c.terms]
+    est = stats.contrast(
+        [scores[k] for k in keys], [w for _, w in c.terms], _no_spread_sd(keys, spread)
+    )
     p_support, p_contradict = p_values(est, c.kind, c.threshold)
     return Cell(
         c.claim,
@@ -291,8 +340,10 @@ def evaluate(c: Comparison, scores, diverged, score: str) -> Cell:
         p_support,
         p_contradict,
         sum(diverged.get(k, 0) for k, _ in c.terms),
+        note=_no_spread_note(keys, scores, spread),
         comparison=c,
         samples={k: scores[k] for k, _ in c.terms},
+        spread=spread,
     )
 
 
@@ -334,7 +385,10 @@ def pooled(cells: list[Cell]) -> Cell | None:
             weights[key] = weights.get(key, 0.0) + sign * w / c.comparison.scale / len(usable)
         thresholds.append(sign * c.comparison.threshold / c.comparison.scale)
     keys = list(weights)
-    est = stats.contrast([scores[k] for k in keys], [weights[k] for k in keys])
+    spread = usable[0].spread
+    est = stats.contrast(
+        [scores[k] for k in keys], [weights[k] for k in keys], _no_spread_sd(keys, spread)
+    )
     threshold = float(np.mean(thresholds))
     kind = "within" if within else "above"
     p_support, p_contradict = p_values(est, kind, threshold)
@@ -494,10 +548,12 @@ def all_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
         diverged = _diverged(runs)
         for score, name in SCORES.items():
             scores, scale = _scores(runs, score), _scale(runs, score)
+            spread = pooled_sd(scores)
             for c in comparisons(scores, scale):
-                cell = evaluate(c, scores, diverged, name)
+                cell = evaluate(c, scores, diverged, name, spread)
                 if c.claim in (1, 5) and c.kind == "above":
-                    cell = dataclasses.replace(cell, note=peak_note(c, scores))
+                    notes = (peak_note(c, scores), cell.note)
+                    cell = dataclasses.replace(cell, note="; ".join(n for n in notes if n))
                 cells.append(cell)
         cells += target_cells(target_variance_frame(metrics, runs))
         cells += gradient_cells(runs, metrics)

@@ -54,18 +54,53 @@ def compact(labels: list[str]) -> str:
     return "; ".join(k.format(",".join(hs)) if hs else k for k, hs in merged.items())
 
 
+def _rows(name: str, scale_name: str, scale, recorded: set[str]) -> list[dict]:
+    """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, and
+    the groups still to run."""
+    by_env: dict[str, list] = {}
+    for group in scale.groups:
+        by_env.setdefault(group.spec.env, []).append(group)
+    rows = []
+    for env, groups in by_env.items():
+        done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
+        to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
+        rows.append(
+            {
+                "suite": name,
+                "scale": scale_name,
+                "env": env,
+                "groups": len(groups),
+                "groups_done": len(groups) - len(to_run),
+                "runs": sum(len(grp.seeds) for grp in groups),
+                "runs_done": sum(done.values()),
+                "still_to_run": compact([grp.label.replace(f" on {env}", "") for grp in to_run]),
+            }
+        )
+    return rows
+
+
+def _shares_runs(scale, recorded: set[str]) -> bool:
+    return any(r in recorded for group in scale.groups for r in group.run_ids())
+
+
 def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     """runs: one row per run with run_id, status, suite, scale and suite_source (as
     `data.load` gives them). Returns (table with `COLUMNS`, one row per suite, scale and
-    environment of its plan; notes on suites whose plan cannot be read)."""
+    environment of its plan; notes on suites whose plan cannot be read).
+
+    Covered: every suite and scale named in the run rows, and every other packaged suite at a
+    scale named there whose plan holds a recorded run. A suite made of another's runs (the
+    model-accuracy runs are diminishing-horizon's, with the same ids) names none itself."""
     if runs.empty:
         return pd.DataFrame(columns=COLUMNS), []
     recorded = set(runs.run_id[runs.status.isin(RECORDED)].astype(str))
     rows, notes = [], []
     tagged = runs.dropna(subset=["suite", "scale"])
+    named = set()
     for (name, scale_name), g in tagged.groupby(["suite", "scale"], sort=True):
         if not str(name) or not str(scale_name):
             continue
+        named.add(str(name))
         source = _plan_source(str(name), g.suite_source)
         try:
             if source is None:
@@ -74,24 +109,15 @@ def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
         except suites.SuiteError as exc:
             notes.append(f"coverage of {name}/{scale_name}: plan unknown ({exc})")
             continue
-        by_env: dict[str, list] = {}
-        for group in scale.groups:
-            by_env.setdefault(group.spec.env, []).append(group)
-        for env, groups in by_env.items():
-            done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
-            to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
-            rows.append(
-                {
-                    "suite": name,
-                    "scale": scale_name,
-                    "env": env,
-                    "groups": len(groups),
-                    "groups_done": len(groups) - len(to_run),
-                    "runs": sum(len(grp.seeds) for grp in groups),
-                    "runs_done": sum(done.values()),
-                    "still_to_run": compact(
-                        [grp.label.replace(f" on {env}", "") for grp in to_run]
-                    ),
-                }
-            )
-    return pd.DataFrame(rows, columns=COLUMNS), notes
+        rows += _rows(str(name), str(scale_name), scale, recorded)
+    scale_names = sorted({str(s) for s in tagged.scale if str(s)})
+    for name in sorted(set(suites.available()) - named):
+        for scale_name in scale_names:
+            try:
+                scale = suites.load(name).scale(scale_name)
+            except suites.SuiteError:  # the suite has no such scale
+                continue
+            if _shares_runs(scale, recorded):
+                rows += _rows(name, scale_name, scale, recorded)
+    frame = pd.DataFrame(rows, columns=COLUMNS)
+    return frame.sort_values(["suite", "scale"], kind="stable", ignore_index=True), notes

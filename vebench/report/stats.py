@@ -126,18 +126,43 @@ def trimmed_mean_se(x: np.ndarray) -> tuple[float, float, float]:
     return float(iqm(x)), se, float(h - 1)
 
 
-def contrast(samples: Sequence[np.ndarray], weights: Sequence[float]) -> Estimate:
+def trimmed_mean_se_with_sd(x: np.ndarray, sd: float) -> tuple[float, float, float]:
+    """`trimmed_mean_se` of a sample whose spread is taken to be `sd` (a standard deviation
+    from elsewhere) instead of its own: se^2 = (n - 1) sd^2 / (h (h - 1)), df = h - 1, the
+    sample's own degrees of freedom (conservative: `sd` may rest on more)."""
+    value, _, df = trimmed_mean_se(x)
+    n = len(x)
+    h = n - 2 * int(np.floor(TRIM * n))
+    return value, float(np.sqrt((n - 1) * sd**2 / (h * (h - 1)))), df
+
+
+def contrast(
+    samples: Sequence[np.ndarray],
+    weights: Sequence[float],
+    no_spread_sd: Sequence[float] | None = None,
+) -> Estimate:
     """sum_k w_k IQM(sample_k) over independent samples, with a 95% Yuen-Welch t interval: the
     trimmed means' standard errors combined as sqrt(sum w_k^2 se_k^2), degrees of freedom by
     Welch-Satterthwaite. For two samples and weights (1, -1) this is Yuen's (1974) interval for
     a difference of trimmed means (scipy.stats.ttest_ind(trim=0.25, equal_var=False)). NaNs
-    are dropped; with fewer than two values in a sample there is no interval."""
+    are dropped; with fewer than two values in a sample there is no interval.
+
+    no_spread_sd: per sample, the standard deviation to use where the sample's values are all
+    equal (NaN: none). Such a sample (three seeds at a return's ceiling, say) says nothing about
+    its spread, and its own zero would make the interval too narrow, down to zero width. Where
+    every term's spread is still zero there is no interval."""
     samples = [np.asarray(s, float)[np.isfinite(np.asarray(s, float))] for s in samples]
     n = min((len(s) for s in samples), default=0)
     if n == 0:
         return Estimate(float("nan"), float("nan"), float("nan"), 0)
+    fallback = [float("nan")] * len(samples) if no_spread_sd is None else list(no_spread_sd)
     parts = [
-        trimmed_mean_se(s) if len(s) > 1 else (float(s.mean()), np.nan, np.nan) for s in samples
+        (float(s.mean()), np.nan, np.nan)
+        if len(s) < 2
+        else trimmed_mean_se_with_sd(s, sd)
+        if np.ptp(s) == 0 and np.isfinite(sd) and sd > 0
+        else trimmed_mean_se(s)
+        for s, sd in zip(samples, fallback, strict=True)
     ]
     value = float(sum(w * m for w, (m, _, _) in zip(weights, parts, strict=True)))
     if n < 2:
@@ -146,6 +171,8 @@ def contrast(samples: Sequence[np.ndarray], weights: Sequence[float]) -> Estimat
     dfs = np.array([df for _, _, df in parts])
     var = float(terms.sum())
     if var == 0:
+        if no_spread_sd is not None:  # spread asked for and none found anywhere: no interval
+            return Estimate(value, float("nan"), float("nan"), n)
         return Estimate(value, value, value, n, 0.0, float(dfs.min()))
     used = terms > 0
     df = var**2 / float(np.sum(terms[used] ** 2 / dfs[used]))
