@@ -453,7 +453,9 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
     assert sorted(res.runs.status) == ["complete", "complete", "diverged"]
     table, notes = coverage.coverage(res.runs)
     assert notes == []
-    assert table.to_dict("records") == [
+    records = table.to_dict("records")
+    assert math.isnan(records[0].pop("est_hours"))  # no Retrace group recorded whole: no line
+    assert records == [
         {
             "suite": "cover",
             "scale": "smoke",
@@ -463,13 +465,14 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
             "runs": 6,
             "runs_done": 3,
             "still_to_run": "sac-retrace H=1,2 P=1",
+            "unestimated": 2,
         }
     ]
     rep = write.build(res, "store")
     write.write(rep, tmp_path / "report")
     md = (tmp_path / "report" / "report.md").read_text()
     assert md.index("## coverage") < md.index("## summary")
-    assert "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | sac-retrace H=1,2 P=1 |" in md
+    assert "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | sac-retrace H=1,2 P=1 |  | 2 |" in md
     path.unlink()  # a suite no longer on disk: its plan is unknown, and the report says so
     table, notes = coverage.coverage(res.runs)
     assert table.empty and notes == [
@@ -495,6 +498,8 @@ def test_coverage_counts_a_packaged_suite_made_of_another_suites_runs():
             "suite": "diminishing-horizon",
             "scale": "cpu",
             "suite_source": None,
+            "wall_s": 300.0,
+            "resumed_from_interval": 0,
         }
     )
     table, notes = coverage.coverage(runs)
@@ -511,6 +516,40 @@ def test_coverage_counts_a_packaged_suite_made_of_another_suites_runs():
     # model-accuracy at cpu on InvertedPendulum: 4 methods x 6 horizons of 3 seeds
     assert (shared.groups, shared.groups_done, shared.runs, shared.runs_done) == (24, 1, 72, 3)
     assert "sac-ce-oracle H=3,5,10,20,30 P=1" in shared.still_to_run
+
+
+def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
+    """Retrace's groups at H = 1 and 4 recorded with walls 100 s and 400 s: the line is 100 H
+    seconds, so the H = 8 group still to run takes 800 s. Its H = 2 group was resumed from a
+    checkpoint: recorded, but its wall (the last part only) is not a point of the line."""
+    from vebench import suite as suites
+    from vebench.report import coverage
+
+    path = tmp_path / "cover.toml"
+    path.write_text(COVERAGE_SUITE.replace("horizon = [0, 1, 2]", "horizon = [0, 1, 2, 4, 8]"))
+    plan = suites.load(str(path)).scale("smoke")
+    by_label = {g.label.split(" on ")[0]: g for g in plan.groups}
+    rows = []
+
+    def record(label, wall, resumed=0, seeds=None):
+        group = by_label[label]
+        for r in group.run_ids()[:seeds]:
+            rows.append({"run_id": r, "wall_s": wall, "resumed_from_interval": resumed})
+
+    record("sac-retrace H=1 P=1", 100.0)
+    record("sac-retrace H=4 P=1", 400.0)
+    record("sac-retrace H=2 P=1", 5.0, resumed=3)  # resumed: recorded, but its wall is partial
+    record("sac H=0 P=1", 50.0, seeds=1)  # half a group: to run, and no line for plain SAC
+    runs = pd.DataFrame(rows).assign(
+        status="complete", suite="cover", scale="smoke", suite_source=str(path)
+    )
+    lines = coverage.wall_estimates(plan.groups, coverage.walls_of(runs))
+    assert lines["sac-retrace H={} P=1 on point_mass"] == pytest.approx((0.0, 100.0), abs=1e-9)
+    table, _ = coverage.coverage(runs)
+    (row,) = table.to_dict("records")
+    assert row["still_to_run"] == "sac H=0 P=1; sac-retrace H=8 P=1"
+    assert row["est_hours"] == pytest.approx(round(800.0 / 3600, 1))  # 0.2
+    assert row["unestimated"] == 1  # plain SAC: no recorded group, no estimate
 
 
 def test_coverage_merges_labels_that_differ_only_in_h():

@@ -6,6 +6,12 @@ A suite's plan is the repository's suite of that name (`vebench.suite.available(
 report reads the same on every machine; a suite that is not packaged is read from the
 `suite_source` path its runs recorded, where that file still exists. A run counts as recorded
 when its row is complete or diverged (a diverged run is a result); failed runs are to run.
+
+The hours still to run are estimated from the group walls the store measured (`wall_estimates`):
+per method and setting (a group's label without its H), a straight line in H through the walls of
+its recorded groups, which is how a group's cost grows (`vebench time-table`). A method with
+fewer than two recorded horizons has no estimate, and the table counts its groups as
+unestimated rather than guess them from another method.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from vebench import suite as suites
@@ -26,6 +33,8 @@ COLUMNS = [
     "runs",
     "runs_done",
     "still_to_run",
+    "est_hours",
+    "unestimated",
 ]
 RECORDED = ("complete", "diverged")
 
@@ -40,23 +49,70 @@ def _plan_source(name: str, sources: pd.Series) -> str | None:
     return None
 
 
+_H = re.compile(r"\bH=(\d+)\b")
+
+
+def _without_h(label: str) -> tuple[str, int | None]:
+    """'sac-ce-oracle H=3 P=1 on ip' -> ('sac-ce-oracle H={} P=1 on ip', 3)."""
+    found = _H.search(label)
+    if found is None:
+        return label, None
+    return label[: found.start()] + "H={}" + label[found.end() :], int(found.group(1))
+
+
 def compact(labels: list[str]) -> str:
     """Group labels that differ only in H: ['sac H=1 P=1 on ip', 'sac H=3 P=1 on ip'] ->
     'sac H=1,3 P=1 on ip'; groups in first-seen order, joined by '; '."""
     merged: dict[str, list[str]] = {}
     for label in labels:
-        found = re.search(r"\bH=(\d+)\b", label)
-        if found is None:
-            merged.setdefault(label, [])
-            continue
-        key = label[: found.start()] + "H={}" + label[found.end() :]
-        merged.setdefault(key, []).append(found.group(1))
+        key, h = _without_h(label)
+        merged.setdefault(key, [])
+        if h is not None:
+            merged[key].append(str(h))
     return "; ".join(k.format(",".join(hs)) if hs else k for k, hs in merged.items())
 
 
-def _rows(name: str, scale_name: str, scale, recorded: set[str]) -> list[dict]:
-    """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, and
-    the groups still to run."""
+def walls_of(runs: pd.DataFrame) -> dict[str, float]:
+    """run_id -> wall seconds of the recorded runs trained from the start (not resumed)."""
+    ok = runs.status.isin(RECORDED) & (runs.resumed_from_interval.fillna(0) == 0)
+    return dict(zip(runs.run_id[ok].astype(str), runs.wall_s[ok].astype(float), strict=True))
+
+
+def wall_estimates(groups, walls: dict[str, float]) -> dict[str, tuple[float, float]]:
+    """Per method and setting (`_without_h` of a group label): (a, b) of the least-squares line
+    wall = a + b H through its recorded groups' walls, where it has two or more horizons.
+
+    groups: seed groups of the plans. walls: run_id -> the wall seconds of the group program that
+    trained it, for runs trained from the start (a resumed run's wall is only its last part). A
+    group counts when every one of its runs has a wall; its wall is theirs (one program)."""
+    points: dict[str, dict[int, float]] = {}
+    for group in groups:
+        key, h = _without_h(group.label)
+        ids = group.run_ids()
+        if h is None or not all(r in walls for r in ids):
+            continue
+        points.setdefault(key, {})[h] = max(walls[r] for r in ids)
+    lines = {}
+    for key, by_h in points.items():
+        if len(by_h) >= 2:
+            hs, ws = np.array(list(by_h)), np.array(list(by_h.values()))
+            slope, intercept = np.polyfit(hs, ws, 1)
+            lines[key] = (float(intercept), float(slope))
+    return lines
+
+
+def _estimate(group, lines: dict[str, tuple[float, float]]) -> float | None:
+    """Seconds the group would take by its method's line (never below zero), None without one."""
+    key, h = _without_h(group.label)
+    if h is None or key not in lines:
+        return None
+    intercept, slope = lines[key]
+    return max(intercept + slope * h, 0.0)
+
+
+def _rows(name: str, scale_name: str, scale, recorded: set[str], lines) -> list[dict]:
+    """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
+    groups still to run and the hours they would take (`wall_estimates`)."""
     by_env: dict[str, list] = {}
     for group in scale.groups:
         by_env.setdefault(group.spec.env, []).append(group)
@@ -64,6 +120,8 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str]) -> list[dict]:
     for env, groups in by_env.items():
         done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
         to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
+        estimates = [_estimate(grp, lines) for grp in to_run]
+        known = [e for e in estimates if e is not None]
         rows.append(
             {
                 "suite": name,
@@ -74,6 +132,8 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str]) -> list[dict]:
                 "runs": sum(len(grp.seeds) for grp in groups),
                 "runs_done": sum(done.values()),
                 "still_to_run": compact([grp.label.replace(f" on {env}", "") for grp in to_run]),
+                "est_hours": round(sum(known) / 3600, 1) if known or not to_run else float("nan"),
+                "unestimated": len(estimates) - len(known),
             }
         )
     return rows
@@ -84,9 +144,9 @@ def _shares_runs(scale, recorded: set[str]) -> bool:
 
 
 def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
-    """runs: one row per run with run_id, status, suite, scale and suite_source (as
-    `data.load` gives them). Returns (table with `COLUMNS`, one row per suite, scale and
-    environment of its plan; notes on suites whose plan cannot be read).
+    """runs: one row per run with run_id, status, suite, scale, suite_source, wall_s and
+    resumed_from_interval (as `data.load` gives them). Returns (table with `COLUMNS`, one row
+    per suite, scale and environment of its plan; notes on suites whose plan cannot be read).
 
     Covered: every suite and scale named in the run rows, and every other packaged suite at a
     scale named there whose plan holds a recorded run. A suite made of another's runs (the
@@ -94,7 +154,7 @@ def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
     if runs.empty:
         return pd.DataFrame(columns=COLUMNS), []
     recorded = set(runs.run_id[runs.status.isin(RECORDED)].astype(str))
-    rows, notes = [], []
+    plans, notes = [], []
     tagged = runs.dropna(subset=["suite", "scale"])
     named = set()
     for (name, scale_name), g in tagged.groupby(["suite", "scale"], sort=True):
@@ -105,11 +165,9 @@ def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
         try:
             if source is None:
                 raise suites.SuiteError(f"no suite {name!r} in the repository or on disk")
-            scale = suites.load(source).scale(str(scale_name))
+            plans.append((str(name), str(scale_name), suites.load(source).scale(str(scale_name))))
         except suites.SuiteError as exc:
             notes.append(f"coverage of {name}/{scale_name}: plan unknown ({exc})")
-            continue
-        rows += _rows(str(name), str(scale_name), scale, recorded)
     scale_names = sorted({str(s) for s in tagged.scale if str(s)})
     for name in sorted(set(suites.available()) - named):
         for scale_name in scale_names:
@@ -118,6 +176,8 @@ def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
             except suites.SuiteError:  # the suite has no such scale
                 continue
             if _shares_runs(scale, recorded):
-                rows += _rows(name, scale_name, scale, recorded)
+                plans.append((name, scale_name, scale))
+    lines = wall_estimates([g for _, _, scale in plans for g in scale.groups], walls_of(runs))
+    rows = [row for name, sc, scale in plans for row in _rows(name, sc, scale, recorded, lines)]
     frame = pd.DataFrame(rows, columns=COLUMNS)
     return frame.sort_values(["suite", "scale"], kind="stable", ignore_index=True), notes

@@ -36,6 +36,7 @@ OPTIONAL_COLUMNS = {
     "env_steps": np.nan,
     "program_seeds": "",
     "error": "",
+    "resumed_from_interval": 0,  # runs from before mid-run checkpoints were never resumed
 }
 # The figure rows of the paper, in its order: (expansion, model, label).
 METHOD_ROWS = (

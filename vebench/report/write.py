@@ -208,8 +208,11 @@ def build(res: data.Results, source: str) -> Report:
         rep.tables["coverage"] = (
             plan,
             "how much of each suite's plan these results hold, per environment: seed groups "
-            "and runs recorded (complete or diverged) of the plan's, and the groups still to "
-            "run (`vebench run SUITE --scale SCALE --out DIR` trains them)",
+            "and runs recorded (complete or diverged) of the plan's, the groups still to run "
+            "(`vebench run SUITE --scale SCALE --out DIR` trains them), and est_hours, the "
+            "group hours they would take by a line in H through the walls of the same "
+            "method's recorded groups (on the devices and load these ran on), for all but "
+            "the `unestimated` groups of methods with fewer than two horizons recorded",
         )
     failed = res.runs[res.runs.status == "failed"]
     for _, row in failed.iterrows():
