@@ -43,6 +43,7 @@ def add_group(
     wall_s=None,
     seeds=SEEDS,
     tags=None,
+    prov=None,
 ) -> None:
     """Write one seed group through the store. Each run's learning curve rises linearly to its
     final return; `extra` adds metrics: name -> value(seed, step index); `tags`: the run rows'
@@ -84,7 +85,7 @@ def add_group(
         result,
         started="2026-12-14T00:00:00+00:00",
         wall_s=wall_s,
-        prov=PROV,
+        prov=prov or PROV,
         tags=tags or {"suite": "synthetic", "scale": "test"},
     )
     tidy = tidy_metrics(result, [r["run_id"] for r in rows])
@@ -374,6 +375,44 @@ def test_time_table_shows_the_measured_times_and_ratios(worlds):
         "2m10s (x1.6) / paper 8m00s (x1.3) |" in text
     )
     assert timetable.human(42) == "42s" and timetable.human(3 * 3600 + 20 * 60) == "3h20m"
+
+
+def test_time_table_says_how_loaded_the_host_was(tmp_path):
+    """Plain SAC trained at load 1.0 throughout, CE H = 5 at 2, 3, 4, 5 over its four intervals
+    (mean 3.5), on 2 cores: the cells carry those loads, the SAC-CE row their range."""
+    store, prov = tmp_path / "store", {**PROV, "host_cores": 2}
+    env = "inverted_pendulum"
+    add_group(
+        store,
+        RunSpec(env=env),
+        lambda s: 100.0,
+        extra={"host_load": lambda s, i: 1.0},
+        seeds=(0, 1),
+        prov=prov,
+    )
+    ce = RunSpec(env=env, expansion="critic", model="oracle", horizon=5)
+    add_group(
+        store,
+        ce,
+        lambda s: 200.0,
+        extra={"host_load": lambda s, i: 2.0 + i},
+        seeds=(0, 1),
+        prov=prov,
+    )
+    add_group(
+        store, RunSpec(env=env, expansion="retrace", horizon=5), lambda s: 150.0, seeds=(0, 1)
+    )  # an older run: no load, no cores recorded
+    per_run = data.per_run(data.load(store))
+    table = timetable.measured(per_run)
+    cells = table.set_index(["method", "horizon"])
+    assert cells.loc[("SAC-CE (oracle)", 5), "host_load"] == pytest.approx(3.5)
+    assert cells.loc[("SAC-CE (oracle)", 0), "host_load"] == pytest.approx(1.0)
+    assert cells.loc[("SAC-CE (oracle)", 5), "host_cores"] == 2
+    assert math.isnan(cells.loc[("SAC-Retrace", 5), "host_load"])
+    rows = timetable.wide(table, compare_paper=False).set_index("method")["host load"]
+    assert rows["SAC-CE (oracle)"] == "1.0-3.5 of 2 cores"
+    assert rows["SAC-Retrace"] == "1.0 of 2 cores"  # its H = 0 cell is plain SAC's
+    assert "host load" in timetable.markdown(table, compare_paper=False)
 
 
 def test_report_cli_and_time_table_cli(worlds, tmp_path):

@@ -231,6 +231,7 @@ SMOKE_METRICS = {
     "diverged",
     "time_train_s",
     "time_eval_s",
+    "host_load",
 }
 
 

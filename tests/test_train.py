@@ -49,6 +49,7 @@ def test_metrics_shapes_and_budget(sac_trainer):
         "diverged",
         "time_train_s",
         "time_eval_s",
+        "host_load",
     ):
         assert res.metrics[name].shape == (2, 2), name
     steps = res.metrics["env_steps"]

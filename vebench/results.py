@@ -114,6 +114,7 @@ def provenance() -> dict[str, Any]:
         "versions": json.dumps(versions, sort_keys=True),
         "device": f"{device.platform}:{getattr(device, 'device_kind', device.platform)}",
         "host_cpu": platform.processor() or platform.machine(),
+        "host_cores": os.cpu_count() or 0,
     }
 
 

@@ -13,6 +13,7 @@ evaluation and the target analysis are compiled after the first interval, outsid
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -172,6 +173,7 @@ class Trainer:
             row["eval_return"] = np.asarray(eval_return)
             row["time_train_s"] = np.full(n, t1 - t0)
             row["time_eval_s"] = np.full(n, t2 - t_eval)
+            row["host_load"] = np.full(n, host_load())
             if self.programs.tv_oracle is not None:
                 analyse = compiled("target_variance")
                 t2 = time.perf_counter()
@@ -194,6 +196,16 @@ class Trainer:
         return TrainResult(
             list(seeds), stacked, times["compile"], phase_s, state, first_update_s, start
         )
+
+
+def host_load() -> float:
+    """The host's 1-minute load average (processes running or waiting for a core; NaN where the
+    OS keeps none). Beside the host's cores (`host_cores` of the run row) it says how contended
+    the CPU was while an interval trained, which a timing compared across runs needs."""
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return float("nan")
 
 
 def make_train(spec: RunSpec) -> Trainer:

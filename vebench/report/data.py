@@ -37,6 +37,7 @@ OPTIONAL_COLUMNS = {
     "program_seeds": "",
     "error": "",
     "resumed_from_interval": 0,  # runs from before mid-run checkpoints were never resumed
+    "host_cores": np.nan,
 }
 # The figure rows of the paper, in its order: (expansion, model, label).
 METHOD_ROWS = (
@@ -208,7 +209,8 @@ def scores(steps: np.ndarray, returns: np.ndarray, budget_end: float | None) -> 
 def per_run(res: Results) -> pd.DataFrame:
     """One row per run that has evaluations: identity, status, final return (the last
     evaluation) and AUC (the mean evaluation return over training, `area_under_curve`); a
-    diverged run scored by the diverged-run rule (`scores`)."""
+    diverged run scored by the diverged-run rule (`scores`); host_load, the mean over its
+    intervals of the host's load average (NaN for runs from before it was recorded)."""
     curves = metric_frame(res, "eval_return")
     if curves.empty:
         return pd.DataFrame(columns=["run_id", "setting", "final", "auc"])
@@ -239,8 +241,10 @@ def per_run(res: Results) -> pd.DataFrame:
         "device",
         "program_seeds",
         "started_at",
+        "host_cores",
     ]
-    return summary.merge(res.runs[keys], on="run_id")
+    load = metric_frame(res, "host_load").groupby("run_id").value.mean().rename("host_load")
+    return summary.merge(res.runs[keys], on="run_id").merge(load, on="run_id", how="left")
 
 
 def target_variance_frame(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:

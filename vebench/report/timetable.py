@@ -4,7 +4,10 @@ each cell's ratio to H = 0, and optionally the paper's A100 figures beside it.
 A cell is the median, over the programs that trained the configuration, of the program's wall
 time minus its compile time (compilation depends on the state of the compilation cache, not on
 the method). Seeds of a group train as one vmapped program, so a cell is the time of one program
-of `seeds_per_program` seeds; the paper's figures are per training run.
+of `seeds_per_program` seeds; the paper's figures are per training run. Beside each cell,
+`host_load`: the median over its programs of the host's 1-minute load average during training
+(`vebench.train.host_load`), and `host_cores`: a load above the cores means the program shared
+them, and its time is not the method's alone (NaN for runs from before the load was recorded).
 """
 
 from __future__ import annotations
@@ -64,9 +67,12 @@ def _row_name(agent: str, expansion: str, model: str, particles: int) -> str:
 
 def measured(summary: pd.DataFrame) -> pd.DataFrame:
     """Long table: setting, env, method, agent, expansion, model, particles, horizon, seconds,
-    ratio_h0, programs, seeds_per_program, device. summary: `data.per_run` rows (runs with
-    evaluations; failed runs have none and are not timed)."""
+    ratio_h0, programs, seeds_per_program, device, host_load, host_cores. summary: `data.per_run`
+    rows (runs with evaluations; failed runs have none and are not timed)."""
     s = summary.assign(train_s=summary.wall_s - summary.compile_s.fillna(0.0))
+    for column in ("host_load", "host_cores"):
+        if column not in s:
+            s[column] = np.nan
     config = ["setting", "env", "agent", "expansion", "model", "particles", "horizon"]
     programs = s.drop_duplicates(config + ["started_at", "program_seeds"])
     cells = (
@@ -79,6 +85,8 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
                 lambda p: int(np.median([len(x.split(",")) for x in p])),
             ),
             device=("device", lambda d: ",".join(sorted(set(d)))),
+            host_load=("host_load", "median"),
+            host_cores=("host_cores", "max"),
         )
         .reset_index()
     )
@@ -144,9 +152,25 @@ def with_paper(table: pd.DataFrame) -> pd.DataFrame:
 
 NOTE = (
     "times: training wall time per program, compilation excluded; (xr): ratio to the plain "
-    "agent at H=0 in the same setting"
+    "agent at H=0 in the same setting; host load: the range over the row's cells of the "
+    "median 1-minute load average while they trained, of the host's cores (above them, the "
+    "programs shared the CPU; blank: not recorded)"
 )
 PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
+
+
+def _load_range(cells: pd.DataFrame) -> str:
+    """'1.9-4.2 of 2 cores' over the cells with a recorded load; '' without one."""
+    loads = cells.get("host_load", pd.Series(dtype=float)).dropna()
+    if loads.empty:
+        return ""
+    cores = cells.get("host_cores", pd.Series(dtype=float)).dropna()
+    text = (
+        f"{loads.min():.1f}"
+        if loads.min() == loads.max()
+        else (f"{loads.min():.1f}-{loads.max():.1f}")
+    )
+    return text + (f" of {int(cores.max())} cores" if not cores.empty else "")
 
 
 def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
@@ -172,6 +196,7 @@ def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
             row[f"H={h}"] = text
         row["device"] = g.device.iloc[0]
         row["seeds/program"] = str(int(g.seeds_per_program.iloc[0]))
+        row["host load"] = _load_range(g)
         rows.append(row)
     return pd.DataFrame(rows)
 
