@@ -4,6 +4,7 @@ table must find exactly that; the time table must show the wall times put in; ev
 must exist with its panels and lines; an empty or partial directory must say what is missing.
 Nothing here trains."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -359,6 +360,18 @@ def test_discount_ablation_figure(tmp_path):
         "discount=0.9",
         "discount=0.99",
     ]
+    # The horizon figure leaves the discount-0.99 setting (all its methods are in the figure
+    # above) to the ablation: one column, the main setting's (discount 0.9, the most runs).
+    fig = figures.horizon_summary(data.per_run(data.load(tmp_path)), "sac")
+    assert [ax.get_title() for ax in fig.axes] == ["inverted_pendulum"] * 2
+    assert "other discounts (1): see the discount-ablation figure" in " ".join(
+        fig.texts[0].get_text().split()
+    )
+    # A method run at discount 0.99 only is drawn nowhere else: the setting keeps its column.
+    ae = RunSpec(env="inverted_pendulum", discount=0.99, expansion="actor", model="oracle")
+    add_group(tmp_path, dataclasses.replace(ae, horizon=5), lambda s: 300 + noise(s))
+    fig = figures.horizon_summary(data.per_run(data.load(tmp_path)), "sac")
+    assert len(fig.axes) == 4 and "other discounts" not in fig.texts[0].get_text()
 
 
 def test_time_table_shows_the_measured_times_and_ratios(worlds):

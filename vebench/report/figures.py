@@ -20,6 +20,7 @@ from vebench.report import stats
 from vebench.report.data import EXPANSION_SHORT, METHOD_ROWS, ROW_LABEL, h0_sources
 
 PANEL = (3.4, 2.5)  # inches per panel
+MAIN_FIGURE_WIDTH = 7.0  # inches: the README shows the horizon figure, one column per environment
 GRADIENT_METRICS = ("critic_grad_mean", "critic_grad_std", "actor_grad_mean", "actor_grad_std")
 MODEL_METRICS = (
     ("model_error", "one-step error (held out)"),
@@ -33,11 +34,12 @@ TV_PANELS = (
 )
 
 
-def _grid(rows: int, cols: int, title: str):
+def _grid(rows: int, cols: int, title: str, min_width: float = 0.0):
     # A bare Figure (no pyplot): drawing needs no backend and sets no global state.
-    fig = Figure(figsize=(PANEL[0] * cols, PANEL[1] * rows + 0.6))
+    width = max(PANEL[0] * cols, min_width)
+    fig = Figure(figsize=(width, PANEL[1] * rows + 0.6))
     axes = fig.subplots(rows, cols, squeeze=False)
-    fig.suptitle(textwrap.fill(title, width=int(cols * PANEL[0] * 13)), fontsize=9)
+    fig.suptitle(textwrap.fill(title, width=int(width * 13)), fontsize=9)
     return fig, axes
 
 
@@ -185,22 +187,49 @@ def _errorbar(ax, xs, estimates, label, **style) -> None:
     ax.errorbar(xs, values, yerr=[lo, hi], label=label, capsize=2, marker="o", ms=3, **style)
 
 
+def _discount_ablated(summary: pd.DataFrame) -> set[tuple]:
+    """(setting_but_discount, agent, expansion, model, particles) of the methods run at H > 0
+    at two or more discounts: the panels of `discount_ablation`."""
+    out = set()
+    for base, g in summary.groupby("setting_but_discount"):
+        at_h = g[g.horizon > 0].groupby(["agent", "expansion", "model", "particles"])
+        discounts = at_h.discount.nunique()
+        out |= {(base, *key) for key in discounts[discounts >= 2].index}
+    return out
+
+
+def _drawn_by_discount_ablation(summary: pd.DataFrame, agent: str) -> set[str]:
+    """The settings of `agent` that differ from their environment's main setting (the one of
+    most runs among those equal but for the discount) only by the discount, and whose every
+    method run at H > 0 the discount-ablation figure draws."""
+    ablated = _discount_ablated(summary)
+    s = summary[summary.agent == agent]
+    out = set()
+    for base, g in s.groupby("setting_but_discount"):
+        main = g.setting.value_counts().idxmax()
+        for setting, gs in g[g.setting != main].groupby("setting"):
+            methods = gs[gs.horizon > 0][["expansion", "model", "particles"]].drop_duplicates()
+            if all((base, agent, *m) in ablated for m in methods.itertuples(index=False)):
+                out.add(setting)
+    return out
+
+
 def horizon_summary(summary: pd.DataFrame, agent: str):
     """Final return (top row) and area under the learning curve (bottom row) against H: IQM
-    over seeds with its 95% bootstrap interval, one line per method, one column per setting.
-    summary: `data.per_run` rows."""
+    over seeds with its 95% bootstrap interval, one line per method, one column per setting;
+    settings that are the main setting at another discount, drawn by `discount_ablation`, are
+    left to it (the title says so). summary: `data.per_run` rows."""
     s = summary[summary.agent == agent]
     rows = _rows(s, agent, False) + _rows(s, agent, True)
     if not rows:
         return None
-    settings = sorted(
-        set(_settings_with_rows(s, agent, False)) | set(_settings_with_rows(s, agent, True))
-    )
-    fig, axes = _grid(
-        2,
-        len(settings),
-        f"{agent.upper()}: return against horizon (IQM, 95% bootstrap CI over seeds)",
-    )
+    with_rows = set(_settings_with_rows(s, agent, False)) | set(_settings_with_rows(s, agent, True))
+    elsewhere = with_rows & _drawn_by_discount_ablation(summary, agent)
+    settings = sorted(with_rows - elsewhere)
+    title = f"{agent.upper()}: return against horizon (IQM, 95% bootstrap CI over seeds)"
+    if elsewhere:
+        title += f"; other discounts ({len(elsewhere)}): see the discount-ablation figure"
+    fig, axes = _grid(2, len(settings), title, min_width=MAIN_FIGURE_WIDTH)
     cmap = matplotlib.colormaps["tab10"]
     for i, (score, name) in enumerate(
         (("final", "final return"), ("auc", "mean return over training"))
@@ -404,15 +433,13 @@ def discount_ablation(summary: pd.DataFrame):
     method that was run at H > 0 at several discounts (a method of the setting's main grid run
     at one discount only has no panel, though its H = 0 runs are shared)."""
     panels = []
-    for _, g in summary.groupby("setting_but_discount"):
-        at_h = g[g.horizon > 0].groupby(["agent", "expansion", "model", "particles"])
-        discounts = at_h.discount.nunique()
-        ablated = set(discounts[discounts >= 2].index)
+    ablated = _discount_ablated(summary)
+    for base, g in summary.groupby("setting_but_discount"):
         for agent in sorted(g.agent.unique()):
             panels += [
                 (g, agent, exp, model, p)
                 for exp, model, p in _rows(g, agent, False)
-                if (agent, exp, model, p) in ablated
+                if (base, agent, exp, model, p) in ablated
             ]
     if not panels:
         return None
