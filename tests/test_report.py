@@ -367,6 +367,13 @@ def test_discount_ablation_figure(tmp_path):
     assert "other discounts (1): see the discount-ablation figure" in " ".join(
         fig.texts[0].get_text().split()
     )
+    # Learning curves: Retrace was not run at H > 0 at discount 0.99; its panel there says so
+    # instead of repeating the plain H = 0 curve.
+    curves = figures.learning_curves(data.metric_frame(data.load(tmp_path), "eval_return"), "sac")
+    retrace_099 = curves.axes[3]  # rows CE oracle, Retrace; columns discount 0.9, 0.99
+    assert not retrace_099.axison and not retrace_099.lines
+    assert "not run at H > 0" in retrace_099.texts[0].get_text()
+    assert curves.axes[2].get_title().startswith("SAC Retrace") and curves.axes[2].lines
     # A method run at discount 0.99 only is drawn nowhere else: the setting keeps its column.
     ae = RunSpec(env="inverted_pendulum", discount=0.99, expansion="actor", model="oracle")
     add_group(tmp_path, dataclasses.replace(ae, horizon=5), lambda s: 300 + noise(s))

@@ -138,7 +138,8 @@ def _settings_with_rows(frame: pd.DataFrame, agent: str, many_particles: bool) -
 def learning_curves(curves: pd.DataFrame, agent: str, many_particles: bool = False):
     """Evaluation return against real environment steps: one row per method (CE oracle, CE
     learned, Retrace, AE oracle, AE learned; with P > 1 when `many_particles`), one column per
-    setting, one line per H. curves: `data.metric_frame(res, 'eval_return')`."""
+    setting, one line per H; a method not run at H > 0 in a setting has an empty panel there
+    that says so. curves: `data.metric_frame(res, 'eval_return')`."""
     rows = _rows(curves, agent, many_particles)
     if not rows:
         return None
@@ -151,19 +152,25 @@ def learning_curves(curves: pd.DataFrame, agent: str, many_particles: bool = Fal
         f"{agent.upper()} learning curves ({kind}): mean and std over seeds",
     )
     for i, (exp, model, p) in enumerate(rows):
+        name = f"{agent.upper()} {ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else "")
         for j, setting in enumerate(settings):
             ax = axes[i, j]
-            for h, frame in _method_frames(curves, setting, agent, exp, model, p).items():
+            frames = _method_frames(curves, setting, agent, exp, model, p)
+            if not any(h > 0 for h in frames):  # its H = 0 curve is in the other rows' panels
+                ax.set_axis_off()
+                ax.text(
+                    0.5,
+                    0.5,
+                    f"{name}\n{setting}\nnot run at H > 0",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    transform=ax.transAxes,
+                )
+                continue
+            for h, frame in frames.items():
                 _series(ax, frame, f"H={h}", colours[h])
-            _decorate(
-                ax,
-                [
-                    f"{agent.upper()} {ROW_LABEL[(exp, model)]}" + (f" P={p}" if p > 1 else ""),
-                    setting,
-                ],
-                "environment steps",
-                "return",
-            )
+            _decorate(ax, [name, setting], "environment steps", "return")
     fig.tight_layout()
     return fig
 
