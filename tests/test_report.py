@@ -282,6 +282,7 @@ def test_learning_curves_have_a_panel_per_method_and_a_line_per_horizon(worlds):
 
 def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
     rep = write.build(worlds["holds"], "holds")
+    assert list(rep.figures)[:2] == ["horizon_sac", "learning_curves_sac"]  # the main figure first
     assert set(rep.figures) == {
         "learning_curves_sac",
         "learning_curves_sac_particles",

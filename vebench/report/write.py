@@ -108,7 +108,16 @@ def build(res: data.Results, source: str) -> Report:
         else:
             rep.figures[name] = (fig, caption)
 
-    for agent in sorted(res.runs.agent.unique()):
+    # The paper's main figure first: SAC (then the other agents), return against H, then the
+    # learning curves behind it.
+    for agent in sorted(res.runs.agent.unique(), key=lambda a: (a != "sac", a)):
+        add(
+            f"horizon_{agent}",
+            figures.horizon_summary(per_run, agent),
+            f"{agent.upper()}: final return and mean return over training against H "
+            "(IQM, 95% bootstrap CI)",
+            reasons["horizon"],
+        )
         add(
             f"learning_curves_{agent}",
             figures.learning_curves(curves, agent),
@@ -122,13 +131,6 @@ def build(res: data.Results, source: str) -> Report:
                 f"{agent.upper()} learning curves with P > 1 particles",
                 reasons["horizon"],
             )
-        add(
-            f"horizon_{agent}",
-            figures.horizon_summary(per_run, agent),
-            f"{agent.upper()}: final return and mean return over training against H "
-            "(IQM, 95% bootstrap CI)",
-            reasons["horizon"],
-        )
     add(
         "divergence",
         figures.divergence_rates(res.runs),
