@@ -11,7 +11,7 @@ import pytest
 from vebench import results
 from vebench.experiment import train_and_record
 from vebench.spec import RunSpec
-from vebench.train import make_train
+from vebench.train import is_host_measurement, make_train
 
 TINY = dict(
     env="point_mass",
@@ -252,7 +252,7 @@ def test_a_run_resumed_from_its_checkpoint_equals_an_uninterrupted_run(tmp_path)
     assert resumed.resumed_from == 2
     assert set(resumed.metrics) == set(full.metrics)
     for name, values in full.metrics.items():
-        if not name.startswith("time_"):
+        if not is_host_measurement(name):
             np.testing.assert_array_equal(resumed.metrics[name], values, err_msg=name)
     leaves = zip(
         jax.tree.leaves(resumed.final_state), jax.tree.leaves(full.final_state), strict=True

@@ -7,6 +7,7 @@ from pathlib import Path
 import pandas as pd
 
 from vebench import results
+from vebench.train import is_host_measurement
 
 VEBENCH = Path(sys.executable).parent / "vebench"
 
@@ -49,7 +50,8 @@ def vebench_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
 
 
 def assert_same_results(a: Path, b: Path) -> None:
-    """Same run ids, statuses and final returns; equal metric values (wall times aside); no row
+    """Same run ids, statuses and final returns; equal metric values (the host's measurements,
+    `vebench.train.HOST_MEASUREMENTS`, aside); no row
     twice; the consolidated tables agree with the per-run files."""
     ra, rb = (results.load_runs(d).sort_values("run_id").reset_index(drop=True) for d in (a, b))
     assert ra.run_id.is_unique and list(ra.run_id) == list(rb.run_id)
@@ -58,7 +60,7 @@ def assert_same_results(a: Path, b: Path) -> None:
     key = ["run_id", "metric", "env_step"]
     ma, mb = (results.load_metrics(d) for d in (a, b))
     ma, mb = (
-        m[~m.metric.str.startswith("time_")].sort_values(key).reset_index(drop=True)
+        m[~m.metric.map(is_host_measurement)].sort_values(key).reset_index(drop=True)
         for m in (ma, mb)
     )
     assert not ma.duplicated(key).any() and len(ma) > 0

@@ -198,6 +198,16 @@ class Trainer:
         )
 
 
+# Metrics that measure the host, not the run (wall times, load): two trainings of one spec and
+# seeds agree bit for bit on every other metric, and differ on these.
+HOST_MEASUREMENTS = ("time_", "host_")
+
+
+def is_host_measurement(metric: str) -> bool:
+    """Whether `metric` is a measurement of the host (`HOST_MEASUREMENTS`)."""
+    return metric.startswith(HOST_MEASUREMENTS)
+
+
 def host_load() -> float:
     """The host's 1-minute load average (processes running or waiting for a core; NaN where the
     OS keeps none). Beside the host's cores (`host_cores` of the run row) it says how contended
