@@ -524,6 +524,7 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
             "groups_done": 1,
             "runs": 6,
             "runs_done": 3,
+            "hours_done": 0.0,  # plain SAC's group: 100 s
             "still_to_run": "sac-retrace H=1,2 P=1",
             "unestimated": 2,
         }
@@ -532,7 +533,7 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
     write.write(rep, tmp_path / "report")
     md = (tmp_path / "report" / "report.md").read_text()
     assert md.index("## coverage") < md.index("## summary")
-    assert "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | sac-retrace H=1,2 P=1 |  | 2 |" in md
+    assert "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | 0 | sac-retrace H=1,2 P=1 |  | 2 |" in md
     path.unlink()  # a suite no longer on disk: its plan is unknown, and the report says so
     table, notes = coverage.coverage(res.runs)
     assert table.empty and notes == [
@@ -559,6 +560,7 @@ def test_coverage_counts_a_packaged_suite_made_of_another_suites_runs():
             "scale": "cpu",
             "suite_source": None,
             "wall_s": 300.0,
+            "compile_s": 10.0,
             "resumed_from_interval": 0,
         }
     )
@@ -579,9 +581,10 @@ def test_coverage_counts_a_packaged_suite_made_of_another_suites_runs():
 
 
 def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
-    """Retrace's groups at H = 1 and 4 recorded with walls 100 s and 400 s: the line is 100 H
-    seconds, so the H = 8 group still to run takes 800 s. Its H = 2 group was resumed from a
-    checkpoint: recorded, but its wall (the last part only) is not a point of the line."""
+    """Retrace's group at H = 1 took a program of 100 s; its H = 4 group was resumed from a
+    checkpoint: its last program's wall is 30 s, but its compile (10 s) and its phases summed
+    over both programs (prefill 0 + train 350 + evaluate 40) make 400 s. The line through them
+    is 100 H seconds: the groups still to run at H = 2 and 8 take 200 s and 800 s."""
     from vebench import suite as suites
     from vebench.report import coverage
 
@@ -591,25 +594,33 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     by_label = {g.label.split(" on ")[0]: g for g in plan.groups}
     rows = []
 
-    def record(label, wall, resumed=0, seeds=None):
-        group = by_label[label]
-        for r in group.run_ids()[:seeds]:
-            rows.append({"run_id": r, "wall_s": wall, "resumed_from_interval": resumed})
+    def record(label, wall, seeds=None, **phases):
+        for r in by_label[label].run_ids()[:seeds]:
+            rows.append({"run_id": r, "wall_s": wall, "compile_s": 10.0, **phases})
 
-    record("sac-retrace H=1 P=1", 100.0)
-    record("sac-retrace H=4 P=1", 400.0)
-    record("sac-retrace H=2 P=1", 5.0, resumed=3)  # resumed: recorded, but its wall is partial
-    record("sac H=0 P=1", 50.0, seeds=1)  # half a group: to run, and no line for plain SAC
+    record("sac-retrace H=1 P=1", 100.0, resumed_from_interval=0, train_s=80.0, evaluate_s=5.0)
+    record(
+        "sac-retrace H=4 P=1",
+        30.0,
+        resumed_from_interval=3,
+        prefill_s=0.0,
+        train_s=350.0,
+        evaluate_s=40.0,
+    )
+    record("sac H=0 P=1", 50.0, seeds=1, resumed_from_interval=0)  # half a group; no line
     runs = pd.DataFrame(rows).assign(
         status="complete", suite="cover", scale="smoke", suite_source=str(path)
     )
-    lines = coverage.wall_estimates(plan.groups, coverage.walls_of(runs))
+    walls = coverage.walls_of(runs)
+    assert sorted(walls.values()) == [50.0, 100.0, 100.0, 400.0, 400.0]
+    lines = coverage.wall_estimates(plan.groups, walls)
     assert lines["sac-retrace H={} P=1 on point_mass"] == pytest.approx((0.0, 100.0), abs=1e-9)
     table, _ = coverage.coverage(runs)
     (row,) = table.to_dict("records")
-    assert row["still_to_run"] == "sac H=0 P=1; sac-retrace H=8 P=1"
-    assert row["est_hours"] == pytest.approx(round(800.0 / 3600, 1))  # 0.2
-    assert row["unestimated"] == 1  # plain SAC: no recorded group, no estimate
+    assert row["still_to_run"] == "sac H=0 P=1; sac-retrace H=2,8 P=1"
+    assert row["hours_done"] == round(500.0 / 3600, 1)  # the two whole Retrace groups: 0.1
+    assert row["est_hours"] == round(1000.0 / 3600, 1)  # 0.3
+    assert row["unestimated"] == 1  # plain SAC: no whole group recorded, no estimate
 
 
 def test_coverage_merges_labels_that_differ_only_in_h():

@@ -7,7 +7,8 @@ report reads the same on every machine; a suite that is not packaged is read fro
 `suite_source` path its runs recorded, where that file still exists. A run counts as recorded
 when its row is complete or diverged (a diverged run is a result); failed runs are to run.
 
-The hours still to run are estimated from the group walls the store measured (`wall_estimates`):
+`hours_done` is the sum of the recorded groups' training walls (`walls_of`). The hours still to
+run are estimated from those walls (`wall_estimates`):
 per method and setting (a group's label without its H), a straight line in H through the walls of
 its recorded groups, which is how a group's cost grows (`vebench time-table`). A method with
 fewer than two recorded horizons has no estimate, and the table counts its groups as
@@ -32,6 +33,7 @@ COLUMNS = [
     "groups_done",
     "runs",
     "runs_done",
+    "hours_done",
     "still_to_run",
     "est_hours",
     "unestimated",
@@ -72,19 +74,32 @@ def compact(labels: list[str]) -> str:
     return "; ".join(k.format(",".join(hs)) if hs else k for k, hs in merged.items())
 
 
+# A run's phases, each summed over the programs that trained it (a resumed run's restored from
+# its checkpoint); the split phases of `profile_phases` are parts of train_s and not listed.
+PHASES = ("prefill_s", "train_s", "evaluate_s", "target_variance_s")
+
+
 def walls_of(runs: pd.DataFrame) -> dict[str, float]:
-    """run_id -> wall seconds of the recorded runs trained from the start (not resumed)."""
-    ok = runs.status.isin(RECORDED) & (runs.resumed_from_interval.fillna(0) == 0)
-    return dict(zip(runs.run_id[ok].astype(str), runs.wall_s[ok].astype(float), strict=True))
+    """run_id -> the seconds its group's training took, for the recorded runs: the program's
+    wall, or for a run resumed from a checkpoint (whose wall is its last program's) its last
+    compile plus its phases summed over the programs (the time after the last checkpoint
+    before a stop is lost, so a little short)."""
+    ok = runs[runs.status.isin(RECORDED)]
+    phases = sum(
+        (ok[p].astype(float).fillna(0.0) if p in ok else 0.0 for p in PHASES),
+        start=ok.compile_s.astype(float).fillna(0.0),
+    )
+    resumed = ok.resumed_from_interval.fillna(0) > 0
+    seconds = ok.wall_s.astype(float).where(~resumed, phases)
+    return dict(zip(ok.run_id.astype(str), seconds, strict=True))
 
 
 def wall_estimates(groups, walls: dict[str, float]) -> dict[str, tuple[float, float]]:
     """Per method and setting (`_without_h` of a group label): (a, b) of the least-squares line
     wall = a + b H through its recorded groups' walls, where it has two or more horizons.
 
-    groups: seed groups of the plans. walls: run_id -> the wall seconds of the group program that
-    trained it, for runs trained from the start (a resumed run's wall is only its last part). A
-    group counts when every one of its runs has a wall; its wall is theirs (one program)."""
+    groups: seed groups of the plans. walls: `walls_of` the runs. A group counts when every one
+    of its runs has a wall; its wall is theirs (one program trains them all)."""
     points: dict[str, dict[int, float]] = {}
     for group in groups:
         key, h = _without_h(group.label)
@@ -110,9 +125,10 @@ def _estimate(group, lines: dict[str, tuple[float, float]]) -> float | None:
     return max(intercept + slope * h, 0.0)
 
 
-def _rows(name: str, scale_name: str, scale, recorded: set[str], lines) -> list[dict]:
+def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines) -> list[dict]:
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
-    groups still to run and the hours they would take (`wall_estimates`)."""
+    hours the recorded groups took (`walls_of`), the groups still to run and the hours they
+    would take (`wall_estimates`)."""
     by_env: dict[str, list] = {}
     for group in scale.groups:
         by_env.setdefault(group.spec.env, []).append(group)
@@ -121,6 +137,11 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], lines) -> list[
         done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
         to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
         estimates = [_estimate(grp, lines) for grp in to_run]
+        took = [
+            max(walls[r] for r in grp.run_ids())
+            for grp in groups
+            if grp not in to_run and all(r in walls for r in grp.run_ids())
+        ]
         known = [e for e in estimates if e is not None]
         rows.append(
             {
@@ -131,6 +152,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], lines) -> list[
                 "groups_done": len(groups) - len(to_run),
                 "runs": sum(len(grp.seeds) for grp in groups),
                 "runs_done": sum(done.values()),
+                "hours_done": round(sum(took) / 3600, 1),
                 "still_to_run": compact([grp.label.replace(f" on {env}", "") for grp in to_run]),
                 "est_hours": round(sum(known) / 3600, 1) if known or not to_run else float("nan"),
                 "unestimated": len(estimates) - len(known),
@@ -177,7 +199,10 @@ def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
                 continue
             if _shares_runs(scale, recorded):
                 plans.append((name, scale_name, scale))
-    lines = wall_estimates([g for _, _, scale in plans for g in scale.groups], walls_of(runs))
-    rows = [row for name, sc, scale in plans for row in _rows(name, sc, scale, recorded, lines)]
+    walls = walls_of(runs)
+    lines = wall_estimates([g for _, _, scale in plans for g in scale.groups], walls)
+    rows = [
+        row for name, sc, scale in plans for row in _rows(name, sc, scale, recorded, walls, lines)
+    ]
     frame = pd.DataFrame(rows, columns=COLUMNS)
     return frame.sort_values(["suite", "scale"], kind="stable", ignore_index=True), notes

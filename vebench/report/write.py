@@ -210,7 +210,8 @@ def build(res: data.Results, source: str) -> Report:
         rep.tables["coverage"] = (
             plan,
             "how much of each suite's plan these results hold, per environment: seed groups "
-            "and runs recorded (complete or diverged) of the plan's, the groups still to run "
+            "and runs recorded (complete or diverged) of the plan's, hours_done, the training "
+            "hours of the recorded groups, the groups still to run "
             "(`vebench run SUITE --scale SCALE --out DIR` trains them), and est_hours, the "
             "group hours they would take by a line in H through the walls of the same "
             "method's recorded groups (on the devices and load these ran on), for all but "
