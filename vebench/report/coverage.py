@@ -140,7 +140,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines) -
         took = [
             max(walls[r] for r in grp.run_ids())
             for grp in groups
-            if grp not in to_run and all(r in walls for r in grp.run_ids())
+            if done[grp] == len(grp.seeds) and all(r in walls for r in grp.run_ids())
         ]
         known = [e for e in estimates if e is not None]
         rows.append(

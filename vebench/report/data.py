@@ -243,7 +243,8 @@ def per_run(res: Results) -> pd.DataFrame:
         "started_at",
         "host_cores",
     ]
-    load = metric_frame(res, "host_load").groupby("run_id").value.mean().rename("host_load")
+    load = res.metrics[res.metrics.metric == "host_load"].groupby("run_id").value.mean()
+    load = load.rename("host_load")
     return summary.merge(res.runs[keys], on="run_id").merge(load, on="run_id", how="left")
 
 

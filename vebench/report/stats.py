@@ -112,28 +112,23 @@ def iqm_difference(a: np.ndarray, b: np.ndarray) -> Estimate:
 TRIM = 0.25  # the IQM trims 25% at each end
 
 
-def trimmed_mean_se(x: np.ndarray) -> tuple[float, float, float]:
+def trimmed_mean_se(x: np.ndarray, sd: float | None = None) -> tuple[float, float, float]:
     """(25%-trimmed mean, its standard error, degrees of freedom) of one sample, as in Yuen's
     (1974) test: se^2 = (n - 1) s_w^2 / (h (h - 1)) with s_w^2 the variance of the sample
     winsorized at the trimmed ends, g = floor(0.25 n) values trimmed per end, h = n - 2g, and
-    df = h - 1. With n < 4 nothing is trimmed: the mean, its standard error, df n - 1."""
+    df = h - 1. With n < 4 nothing is trimmed: the mean, its standard error, df n - 1.
+    sd: a standard deviation from elsewhere to use for s_w (the sample's own degrees of freedom
+    are kept: conservative, since `sd` may rest on more)."""
     x = np.sort(np.asarray(x, float))
     n = len(x)
     g = int(np.floor(TRIM * n))
     h = n - 2 * g
-    winsorized = np.clip(x, x[g], x[n - 1 - g])
-    se = float(np.sqrt((n - 1) * np.var(winsorized, ddof=1) / (h * (h - 1)))) if h > 1 else 0.0
+    if h > 1:
+        var = np.var(np.clip(x, x[g], x[n - 1 - g]), ddof=1) if sd is None else sd**2
+        se = float(np.sqrt((n - 1) * var / (h * (h - 1))))
+    else:
+        se = 0.0
     return float(iqm(x)), se, float(h - 1)
-
-
-def trimmed_mean_se_with_sd(x: np.ndarray, sd: float) -> tuple[float, float, float]:
-    """`trimmed_mean_se` of a sample whose spread is taken to be `sd` (a standard deviation
-    from elsewhere) instead of its own: se^2 = (n - 1) sd^2 / (h (h - 1)), df = h - 1, the
-    sample's own degrees of freedom (conservative: `sd` may rest on more)."""
-    value, _, df = trimmed_mean_se(x)
-    n = len(x)
-    h = n - 2 * int(np.floor(TRIM * n))
-    return value, float(np.sqrt((n - 1) * sd**2 / (h * (h - 1)))), df
 
 
 def contrast(
@@ -159,9 +154,7 @@ def contrast(
     parts = [
         (float(s.mean()), np.nan, np.nan)
         if len(s) < 2
-        else trimmed_mean_se_with_sd(s, sd)
-        if np.ptp(s) == 0 and np.isfinite(sd) and sd > 0
-        else trimmed_mean_se(s)
+        else trimmed_mean_se(s, sd if np.ptp(s) == 0 and np.isfinite(sd) and sd > 0 else None)
         for s, sd in zip(samples, fallback, strict=True)
     ]
     value = float(sum(w * m for w, (m, _, _) in zip(weights, parts, strict=True)))

@@ -161,15 +161,11 @@ PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computa
 
 def _load_range(cells: pd.DataFrame) -> str:
     """'1.9-4.2 of 2 cores' over the cells with a recorded load; '' without one."""
-    loads = cells.get("host_load", pd.Series(dtype=float)).dropna()
+    loads, cores = cells.host_load.dropna(), cells.host_cores.dropna()
     if loads.empty:
         return ""
-    cores = cells.get("host_cores", pd.Series(dtype=float)).dropna()
-    text = (
-        f"{loads.min():.1f}"
-        if loads.min() == loads.max()
-        else (f"{loads.min():.1f}-{loads.max():.1f}")
-    )
+    lo, hi = loads.min(), loads.max()
+    text = f"{lo:.1f}" if lo == hi else f"{lo:.1f}-{hi:.1f}"
     return text + (f" of {int(cores.max())} cores" if not cores.empty else "")
 
 
