@@ -1,6 +1,8 @@
 """The claims' statistics: intervals with known coverage at the suites' seed counts, and one
 verdict per claim that does not drift with the number of cells (simulated worlds)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -192,3 +194,48 @@ def test_a_cell_of_flat_configurations_says_whose_spread_it_used():
     pool = claims.pooled([cell])
     assert pool.estimate.lo == pytest.approx((246.0 - 227.668) / 250.0, abs=1e-5)
     assert pool.verdict == "supported"
+
+
+A_HIGH, A_LOW = np.array([4.0, 5.0, 6.0]), np.array([1.0, 2.0, 3.0])
+
+
+def test_seeds_for_power_by_hand():
+    # Contrast 3, each sample's sd 1. At n seeds h = n - 2 floor(n / 4) are kept, the contrast's
+    # se^2 = 2 (n - 1) / (h (h - 1)) and Welch df = 2 (h - 1); 80% power needs
+    # 3 / se >= t(0.975, df) + t(0.8, df):
+    #   n = 3: h 3, se^2 2/3,    3 / se = 3.674 < 2.776 + 0.941 = 3.717
+    #   n = 6: h 4, se^2 10/12,  3 / se = 3.286 < 2.447 + 0.906 = 3.353
+    #   n = 7: h 5, se^2 12/20,  3 / se = 3.873 >= 2.306 + 0.889 = 3.195   -> 7
+    #   n = 8: h 4, se^2 14/12,  3 / se = 2.777 < 3.353
+    #   n = 9: h 5, se^2 16/20,  3 / se = 3.354 >= 3.195                   -> 9 from 8 on
+    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 0.0) == 7
+    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 0.0, min_n=8) == 9
+    # Contradiction is projected the same way, from the side the value lies on ...
+    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 6.0) == 7
+    # ... and 'within' measures the gap to the nearer bound (|3| against +-6: gap 3).
+    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "within", 6.0) == 7
+    # No n is enough: an estimate on its bound, or a cap below the n needed.
+    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 3.0) is None
+    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 0.0, max_n=6) is None
+
+
+def test_seeds_for_power_of_samples_without_spread_use_the_given_spread():
+    # 250 - 4 = 246 with sd^2 = 10086 for both: se^2 = 2 (n - 1) 10086 / (h (h - 1)):
+    #   n = 7:  h 5, se 77.79, 246 / se = 3.162 < 3.195 (df 8)
+    #   n = 10: h 6, se 77.79, 246 / se = 3.162 >= 2.228 + 0.879 = 3.107 (df 10) -> 10
+    sd = np.sqrt(10086.0)
+    assert stats.seeds_for_power([CEILING, STUCK], [1.0, -1.0], "below", 0.0, [sd, sd]) == 10
+    # Without a spread to borrow there is nothing to project.
+    assert stats.seeds_for_power([CEILING, STUCK], [1.0, -1.0], "below", 0.0) is None
+
+
+def test_a_claims_seeds_for_power_is_its_pooled_tests():
+    hi, lo = ("ip", "sac", "critic", "oracle", 1, 1), ("ip", "sac", "critic", "oracle", 1, 3)
+    world = {hi: A_HIGH, lo: A_LOW}
+    comparison = claims.Comparison(1, "ip", "S(1) - S(3)", ((hi, 1.0), (lo, -1.0)), "above", 0, 1)
+    cell = claims.evaluate(comparison, world, {}, "final return", claims.pooled_sd(world))
+    assert claims.planned_seeds(cell) == 7
+    assert claims.seeds_needed([cell]) == "7"  # the pool of one cell over the scale 1
+    far = dataclasses.replace(cell, comparison=dataclasses.replace(comparison, threshold=3.0))
+    assert claims.seeds_needed([far]) == "more than 100"
+    assert claims.seeds_needed([dataclasses.replace(cell, comparison=None)]) == ""

@@ -392,16 +392,41 @@ def pooled(cells: list[Cell]) -> Cell | None:
     threshold = float(np.mean(thresholds))
     kind = "within" if within else "above"
     p_support, p_contradict = p_values(est, kind, threshold)
+    where = f"pooled over {len(usable)} cells"
+    statistic = f"mean of the oriented contrast / return scale ({kind} {threshold:.3g})"
+    terms = tuple((k, weights[k]) for k in keys)
     return Cell(
         usable[0].claim,
-        f"pooled over {len(usable)} cells",
-        f"mean of the oriented contrast / return scale ({kind} {threshold:.3g})",
+        where,
+        statistic,
         est,
         verdict_of(est, p_support, p_contradict),
         usable[0].score,
         p_support,
         p_contradict,
         sum(c.diverged for c in usable),
+        comparison=Comparison(usable[0].claim, where, statistic, terms, kind, threshold, 1.0),
+        samples=scores,
+        spread=spread,
+        part=usable[0].part,
+    )
+
+
+def planned_seeds(cell: Cell) -> int | None:
+    """Seeds per configuration at which the cell's test would reach a verdict with 80% power
+    if the observed contrast and spreads were the truth (`stats.seeds_for_power`); None where
+    no n up to `stats.MAX_PLANNED_SEEDS` would, or the cell has no contrast to project."""
+    c = cell.comparison
+    if c is None or cell.samples is None:
+        return None
+    keys = [k for k, _ in c.terms]
+    return stats.seeds_for_power(
+        [cell.samples[k] for k in keys],
+        [w for _, w in c.terms],
+        c.kind,
+        c.threshold,
+        _no_spread_sd(keys, cell.spread),
+        min_n=MIN_SEEDS,
     )
 
 
@@ -561,6 +586,32 @@ def all_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
     return cells
 
 
+def claim_pools(cells: list[Cell]) -> list[Cell]:
+    """The pooled cells of a claim's tests: one, or one per half for a claim of two halves
+    (7, 8); none for timings or without cells of enough seeds."""
+    usable = [c for c in cells if c.estimate.n >= MIN_SEEDS and c.comparison is not None]
+    parts = sorted({c.part for c in usable})
+    pools = [pooled([c for c in usable if c.part == part]) for part in parts]
+    return [p for p in pools if p is not None]
+
+
+def seeds_needed(cells: list[Cell]) -> str:
+    """The seeds per configuration at which every pooled test of the claim would decide with
+    80% power at the observed effects and spreads (the largest over its halves), as text: a
+    number, 'more than 100' (`stats.MAX_PLANNED_SEEDS`; also where an estimate sits on its
+    threshold), or '' where the claim has no pooled test (timings, too few seeds)."""
+    pools = claim_pools(cells)
+    if not pools:
+        return ""
+    return _planned_text([planned_seeds(p) for p in pools])
+
+
+def _planned_text(needs: list[int | None]) -> str:
+    if any(n is None for n in needs):
+        return f"more than {stats.MAX_PLANNED_SEEDS}"
+    return str(max(needs))
+
+
 def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
     """The claim's verdict and the pooled cell behind it. A claim of two halves (7, 8) pools
     each half on its own and needs both: supported when both are, contradicted when either is.
@@ -597,8 +648,10 @@ def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
 def table(cells: list[Cell]) -> pd.DataFrame:
     """One row per claim and score: claim, statement, score, verdict (the pooled test), n (the
     fewest seeds of a configuration used), cells (how many support / contradict on their own,
-    Holm), diverged (runs lost to divergence in those cells), evidence (the pooled estimate)
-    and reason (one line)."""
+    Holm), diverged (runs lost to divergence in those cells), seeds_for_power (the seeds per
+    configuration its pooled test would need to decide with 80% power, were the observed
+    effect and spreads true: `seeds_needed`), evidence (the pooled estimate) and reason (one
+    line)."""
     rows = []
     for number, text in CLAIMS.items():
         scores = (
@@ -618,6 +671,7 @@ def table(cells: list[Cell]) -> pd.DataFrame:
             else:
                 evidence = "the results hold no comparison this claim needs"
             notes = [c.note for c in mine if c.note]
+            planned = seeds_needed(mine)
             rows.append(
                 {
                     "claim": number,
@@ -630,6 +684,7 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                     if mine
                     else "0",
                     "diverged": sum(c.diverged for c in mine),
+                    "seeds_for_power": planned,
                     "evidence": evidence,
                     "reason": reason(verdict, pool, mine) + (f"; {notes[0]}" if notes else ""),
                 }
@@ -655,7 +710,7 @@ def reason(verdict: str, pool: Cell | None, cells: list[Cell]) -> str:
 
 def cells_table(cells: list[Cell]) -> pd.DataFrame:
     """Every cell: claim, score, where, statistic, estimate, CI, seeds, p-values, diverged
-    runs, verdict, note."""
+    runs, verdict, the seeds per configuration for 80% power (`planned_seeds`), note."""
     columns = [
         "claim",
         "score",
@@ -669,6 +724,7 @@ def cells_table(cells: list[Cell]) -> pd.DataFrame:
         "p_contradict",
         "diverged",
         "verdict",
+        "seeds_for_power",
         "note",
     ]
     return pd.DataFrame(
@@ -686,6 +742,9 @@ def cells_table(cells: list[Cell]) -> pd.DataFrame:
                 "p_contradict": c.p_contradict,
                 "diverged": c.diverged,
                 "verdict": c.verdict,
+                "seeds_for_power": _planned_text([planned_seeds(c)])
+                if c.comparison is not None and c.estimate.n >= MIN_SEEDS
+                else "",
                 "note": c.note,
             }
             for c in cells

@@ -120,15 +120,28 @@ def trimmed_mean_se(x: np.ndarray, sd: float | None = None) -> tuple[float, floa
     sd: a standard deviation from elsewhere to use for s_w (the sample's own degrees of freedom
     are kept: conservative, since `sd` may rest on more)."""
     x = np.sort(np.asarray(x, float))
+    se, df = yuen_se(winsorized_sd(x) if sd is None else sd, len(x))
+    return float(iqm(x)), se, df
+
+
+def winsorized_sd(x: np.ndarray) -> float:
+    """Standard deviation (ddof 1) of `x` winsorized at the ends the IQM trims (g = floor(0.25
+    n) values per end); NaN with fewer than two values."""
+    x = np.sort(np.asarray(x, float))
     n = len(x)
+    if n < 2:
+        return float("nan")
     g = int(np.floor(TRIM * n))
-    h = n - 2 * g
-    if h > 1:
-        var = np.var(np.clip(x, x[g], x[n - 1 - g]), ddof=1) if sd is None else sd**2
-        se = float(np.sqrt((n - 1) * var / (h * (h - 1))))
-    else:
-        se = 0.0
-    return float(iqm(x)), se, float(h - 1)
+    return float(np.std(np.clip(x, x[g], x[n - 1 - g]), ddof=1))
+
+
+def yuen_se(sd: float, n: int) -> tuple[float, float]:
+    """(standard error, degrees of freedom) of the 25%-trimmed mean of n values whose winsorized
+    standard deviation is `sd` (Yuen, 1974): se^2 = (n - 1) sd^2 / (h (h - 1)), df = h - 1, with
+    h = n - 2 floor(0.25 n) values kept; se 0 when h < 2."""
+    h = n - 2 * int(np.floor(TRIM * n))
+    se = float(np.sqrt((n - 1) * sd**2 / (h * (h - 1)))) if h > 1 else 0.0
+    return se, float(h - 1)
 
 
 def contrast(
@@ -171,6 +184,60 @@ def contrast(
     df = var**2 / float(np.sum(terms[used] ** 2 / dfs[used]))
     half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, df)) * np.sqrt(var)
     return Estimate(value, value - half, value + half, n, float(np.sqrt(var)), df)
+
+
+POWER = 0.8  # the conventional power of a planned experiment
+MAX_PLANNED_SEEDS = 100
+
+
+def seeds_for_power(
+    samples: Sequence[np.ndarray],
+    weights: Sequence[float],
+    kind: str,
+    threshold: float,
+    no_spread_sd: Sequence[float] | None = None,
+    power: float = POWER,
+    min_n: int = 2,
+    max_n: int = MAX_PLANNED_SEEDS,
+) -> int | None:
+    """The fewest seeds n >= min_n per configuration (the same n for every sample, as a study
+    plans them) at which the test `contrast` makes would reach a verdict with probability
+    `power`, if the true contrast and each configuration's spread were the ones observed: the
+    smallest n with |value - bound| / se(n) >= t(0.975, df(n)) + t(power, df(n)), the standard
+    approximation for a one-sided t test. se(n) and df(n) recompute the Yuen-Welch standard
+    error of `contrast` from each sample's winsorized sd (`yuen_se`) at n values. The trimmed
+    mean keeps h = n - 2 floor(n / 4) values, so se(n) is not monotone (n = 4 keeps 2 of 4):
+    a larger n than the one returned may fall short.
+
+    kind 'above' / 'below' tests against `threshold` on the side the observed value lies on
+    (support or contradiction alike); 'within' (|contrast| <= threshold) against the nearer of
+    +-threshold. None when no n <= max_n is enough, when the value sits on the bound, or when a
+    sample has no spread to project (fewer than two values, or none and no no_spread_sd)."""
+    samples = [np.asarray(s, float)[np.isfinite(np.asarray(s, float))] for s in samples]
+    if min((len(s) for s in samples), default=0) < 2:
+        return None
+    fallback = [float("nan")] * len(samples) if no_spread_sd is None else list(no_spread_sd)
+    sds = [
+        sd if np.ptp(s) == 0 and np.isfinite(sd) and sd > 0 else winsorized_sd(s)
+        for s, sd in zip(samples, fallback, strict=True)
+    ]
+    value = float(sum(w * iqm(s) for w, s in zip(weights, samples, strict=True)))
+    bound = threshold
+    if kind == "within":
+        bound = threshold if abs(value - threshold) < abs(value + threshold) else -threshold
+    gap = abs(value - bound)
+    if gap == 0 or not all(np.isfinite(sds)) or not any(sd > 0 for sd in sds):
+        return None
+    for n in range(min_n, max_n + 1):
+        terms = np.array([(w * yuen_se(sd, n)[0]) ** 2 for w, sd in zip(weights, sds, strict=True)])
+        df_each = yuen_se(1.0, n)[1]
+        used = terms > 0
+        var = float(terms.sum())
+        df = var**2 / float(np.sum(terms[used] ** 2 / df_each))
+        need = stats.t.ppf(0.5 + CONFIDENCE / 2, df) + stats.t.ppf(power, df)
+        if gap / np.sqrt(var) >= need:
+            return n
+    return None
 
 
 def holm(p_values: Sequence[float], alpha: float) -> list[bool]:

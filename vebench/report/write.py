@@ -188,8 +188,10 @@ def build(res: data.Results, source: str) -> Report:
         "return over training: one pooled test per claim (each cell's contrast over its "
         "setting's return scale, averaged; 95% Yuen-Welch t interval over seeds; margin "
         f"{claims.MARGIN:.0%} of the return scale), n = the fewest seeds of a configuration "
-        "used, cells counted when they hold on their own after Holm's correction "
-        "(vebench/report/claims.py)",
+        "used, cells counted when they hold on their own after Holm's correction, "
+        "seeds_for_power = the seeds per configuration the pooled test would need to decide "
+        f"with {stats.POWER:.0%} power were the observed effect and spreads the truth (a "
+        "projection for planning, not a result) (vebench/report/claims.py)",
     )
     rep.tables["claims_cells"] = (
         claims.cells_table(cells),
