@@ -255,6 +255,25 @@ def test_statistics_against_hand_worked_numbers():
     assert stats.area_under_curve(np.array([0, 10, 20]), np.array([0.0, 10, 10])) == 7.5
 
 
+def test_settings_come_in_the_papers_order_of_environments():
+    labels = [
+        "halfcheetah",
+        "cartpole_swingup",
+        "inverted_pendulum (discount=0.9)",
+        "point_mass",
+        "inverted_pendulum",
+        "hopper (steps=1000)",
+    ]
+    assert data.in_paper_order(labels) == [
+        "inverted_pendulum",
+        "inverted_pendulum (discount=0.9)",
+        "cartpole_swingup",
+        "hopper (steps=1000)",
+        "halfcheetah",
+        "point_mass",
+    ]
+
+
 def test_learning_curves_have_a_panel_per_method_and_a_line_per_horizon(worlds):
     curves = data.metric_frame(worlds["holds"], "eval_return")
     fig = figures.learning_curves(curves, "sac")

@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from vebench import results
+from vebench.envs import ENV_NAMES
 from vebench.report.stats import area_under_curve
 from vebench.spec import DEFAULT_SPEC, RunSpec
 
@@ -85,6 +86,20 @@ def find_stores(root: Path) -> list[Path]:
         if p.is_dir() and not any(part.startswith(".") for part in p.relative_to(root).parts)
     ]
     return found
+
+
+def in_paper_order(settings) -> list[str]:
+    """Setting labels (each begins with its environment's name) in the paper's order of
+    environments (`vebench.envs.ENV_NAMES`: InvertedPendulum, Cartpole SwingUp, Hopper, ...),
+    then by label; labels of other environments last."""
+
+    def key(label: str):
+        ranks = [
+            i for i, env in enumerate(ENV_NAMES) if label == env or label.startswith(env + " ")
+        ]
+        return (ranks[0] if ranks else len(ENV_NAMES), label)
+
+    return sorted(settings, key=key)
 
 
 def method_label(row) -> str:

@@ -17,7 +17,13 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from vebench.report import stats
-from vebench.report.data import EXPANSION_SHORT, METHOD_ROWS, ROW_LABEL, h0_sources
+from vebench.report.data import (
+    EXPANSION_SHORT,
+    METHOD_ROWS,
+    ROW_LABEL,
+    h0_sources,
+    in_paper_order,
+)
 
 PANEL = (3.4, 2.5)  # inches per panel
 MAIN_FIGURE_WIDTH = 7.0  # inches: the README shows the horizon figure, one column per environment
@@ -128,7 +134,7 @@ def _rows(curves: pd.DataFrame, agent: str, many_particles: bool) -> list[tuple[
 
 def _settings_with_rows(frame: pd.DataFrame, agent: str, many_particles: bool) -> list[str]:
     """The settings in which `agent` has a method row (more than its plain H = 0 run)."""
-    return sorted(
+    return in_paper_order(
         setting
         for setting, g in frame[frame.agent == agent].groupby("setting")
         if _rows(g, agent, many_particles)
@@ -232,7 +238,7 @@ def horizon_summary(summary: pd.DataFrame, agent: str):
         return None
     with_rows = set(_settings_with_rows(s, agent, False)) | set(_settings_with_rows(s, agent, True))
     elsewhere = with_rows & _drawn_by_discount_ablation(summary, agent)
-    settings = sorted(with_rows - elsewhere)
+    settings = in_paper_order(with_rows - elsewhere)
     title = f"{agent.upper()}: return against horizon (IQM, 95% bootstrap CI over seeds)"
     if elsewhere:
         title += f"; other discounts ({len(elsewhere)}): see the discount-ablation figure"
@@ -276,7 +282,7 @@ def oracle_vs_learned(summary: pd.DataFrame):
     if not lines:
         return None
     df = pd.DataFrame(lines)
-    settings = sorted(df.setting.unique())
+    settings = in_paper_order(df.setting.unique())
     fig, axes = _grid(
         1,
         len(settings),
@@ -299,7 +305,7 @@ def divergence_rates(runs: pd.DataFrame):
     trained = runs[runs.status.isin(["complete", "diverged"]) & (runs.expansion != "none")]
     if trained.empty or not (trained.status == "diverged").any():
         return None
-    settings = sorted(trained.setting.unique())
+    settings = in_paper_order(trained.setting.unique())
     fig, axes = _grid(1, len(settings), "runs that diverged (and stopped), by horizon")
     for j, setting in enumerate(settings):
         ax = axes[0, j]
@@ -358,14 +364,9 @@ def model_errors(frames: dict[str, pd.DataFrame]):
     method, one line per H. frames: metric name -> `data.metric_frame` of that metric."""
     base = frames["model_error"]
     base = base[(base.model == "learned") & base.value.notna()]
-    columns = sorted(
-        {
-            (s, a, e, p)
-            for s, a, e, p in zip(
-                base.setting, base.agent, base.expansion, base.particles, strict=True
-            )
-        }
-    )
+    found = set(zip(base.setting, base.agent, base.expansion, base.particles, strict=True))
+    order = {s: i for i, s in enumerate(in_paper_order({s for s, *_ in found}))}
+    columns = sorted(found, key=lambda c: (order[c[0]], *c[1:]))
     if not columns:
         return None
     colours = _colours(base.horizon)
@@ -411,7 +412,7 @@ def target_variance(tv: pd.DataFrame, returns: pd.DataFrame):
     eval_return for the same runs."""
     if tv.empty:
         return None
-    settings = sorted(tv.setting.unique())
+    settings = in_paper_order(tv.setting.unique())
     colours = _colours(tv.h)
     fig, axes = _grid(
         len(settings),

@@ -17,7 +17,7 @@ from importlib import resources
 import numpy as np
 import pandas as pd
 
-from vebench.report.data import EXPANSION_SHORT
+from vebench.report.data import EXPANSION_SHORT, in_paper_order
 from vebench.report.markdown import markdown_table
 
 # The paper's rows: its table reports SAC with oracle dynamics (and model-free Retrace).
@@ -118,7 +118,13 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
             )
     if not rows:
         return pd.DataFrame(columns=config + ["method", "seconds", "ratio_h0"])
-    return pd.DataFrame(rows).sort_values(["setting", "method", "horizon"]).reset_index(drop=True)
+    table = pd.DataFrame(rows)
+    rank = {s: i for i, s in enumerate(in_paper_order(table.setting.unique()))}
+    return table.sort_values(
+        ["setting", "method", "horizon"],
+        key=lambda col: col.map(rank) if col.name == "setting" else col,
+        ignore_index=True,
+    )
 
 
 def with_paper(table: pd.DataFrame) -> pd.DataFrame:

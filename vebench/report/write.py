@@ -147,8 +147,8 @@ def build(res: data.Results, source: str) -> Report:
     )
     grads = {m: data.metric_frame(res, m) for m in figures.GRADIENT_METRICS}
     drawn = False
-    for setting in sorted(res.runs.setting.unique()):
-        for agent in sorted(res.runs.agent.unique()):
+    for setting in data.in_paper_order(res.runs.setting.unique()):
+        for agent in sorted(res.runs.agent.unique(), key=lambda a: (a != "sac", a)):
             fig = figures.gradients(grads, setting, agent)
             if fig is not None:
                 drawn = True
