@@ -31,6 +31,21 @@ def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
     assert not out.exists() and not cache.exists()
 
 
+def test_seeds_replace_the_scales_and_those_done_stay_done(tiny, reference, tmp_path):
+    ref, cache = reference  # seeds 0 and 1 of both groups recorded
+    before = sorted(p.name for p in (ref / "runs").iterdir())
+    result = CliRunner().invoke(
+        app, vebench_run(tiny, ref, cache, "--dry-run", "--seeds", "0-3")[1:]
+    )
+    assert result.exit_code == 0, result.output
+    assert "[1/2] sac H=0 P=1 on point_mass, seeds 0-3: train seeds 2,3" in result.output
+    assert "4 of 8 runs done, 4 to train" in result.output
+    assert sorted(p.name for p in (ref / "runs").iterdir()) == before
+    bad = CliRunner().invoke(app, vebench_run(tiny, ref, cache, "--dry-run", "--seeds", "3-1")[1:])
+    assert bad.exit_code == 2
+    assert "--seeds: bad seeds '3-1': range '3-1' is reversed" in bad.output
+
+
 def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, reference, tmp_path):
     (ref, cache), out = reference, tmp_path / "out"
 

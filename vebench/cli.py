@@ -243,6 +243,13 @@ def run_cli(
             "expansion=none,retrace (repeatable; all must match)"
         ),
     ] = None,
+    seeds: Annotated[
+        str | None,
+        typer.Option(
+            help="the seeds of every group instead of the scale's, e.g. 0-9 to add seeds 3-9 "
+            "beside a scale's 0-2 (those done stay done)"
+        ),
+    ] = None,
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="print the plan, write nothing")
     ] = False,
@@ -299,6 +306,11 @@ def run_cli(
             chosen = chosen.only(suites.parse_only(only))
     except suites.SuiteError as exc:
         fail(str(exc))
+    if seeds is not None:
+        try:
+            chosen = chosen.with_seeds(tuple(parse_seeds(seeds)))
+        except SpecError as exc:
+            fail(f"--seeds: {exc}")
     if jobs is not None and not 1 <= jobs <= runner.MAX_JOBS:
         fail(f"bad --jobs {jobs}; allowed: an integer from 1 to {runner.MAX_JOBS}")
     check_slurm_options(executor, locals())

@@ -105,6 +105,14 @@ class Scale:
     def cost(self) -> float:
         return sum(g.cost * len(g.seeds) for g in self.groups)
 
+    def with_seeds(self, seeds: tuple[int, ...]) -> Scale:
+        """The same groups with `seeds` in place of the scale's (every group the same seeds, as a
+        study's configurations are compared): to add seeds where a claim needs more, e.g. seeds
+        3-9 beside a scale's 0-2. A seed's run id does not depend on the others of its group, so
+        seeds already in a store stay done."""
+        groups = tuple(dataclasses.replace(g, seeds=tuple(seeds)) for g in self.groups)
+        return dataclasses.replace(self, groups=groups)
+
     def only(self, filters: dict[str, tuple[str, ...]]) -> Scale:
         """The groups whose spec matches every filter: field -> allowed values, compared as
         text (``{"env": ("hopper",), "horizon": ("0", "5")}``). Raises `SuiteError` for an
