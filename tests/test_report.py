@@ -108,6 +108,12 @@ def build_world(out, holds: bool) -> None:
 
     for agent in ("sac", "ddpg"):
         add_group(out, RunSpec(env=env, agent=agent), lambda s: ce(0) + noise(s))
+        if agent == "sac":  # H = 0 with 30 next-action samples in the TD target
+            add_group(
+                out,
+                RunSpec(env=env, agent=agent, particles=30),
+                lambda s: ce(0) + (3 if holds else 300) + noise(s),
+            )
         for h in HORIZONS[1:]:
             base = ce(h)
             spec = lambda **kw: RunSpec(env=env, agent=agent, horizon=h, **kw)  # noqa: E731
@@ -228,6 +234,8 @@ def test_claim_cells_hold_the_hand_worked_statistics(worlds):
     two = cells[(cells.claim == 2) & cells["where"].str.contains("SAC CE oracle H=3")].iloc[0]
     assert two.estimate == pytest.approx(10.0) and two.verdict == "supported"
     assert "margin 90" in two.statistic  # 10% of the best IQM, 900.0
+    six = cells[(cells.claim == 6) & (cells["where"] == "inverted_pendulum: SAC P=30 H=0 vs P=1")]
+    assert six.iloc[0].estimate == pytest.approx(3.0)  # 30 next-action samples at H = 0: +3
     four = cells[(cells.claim == 4) & cells["where"].str.contains("SAC AE oracle")].iloc[0]
     assert four.estimate == pytest.approx((800 - 200) - (800 - 20))
     # On the AUC score: a curve rising linearly from f/4 to f has mean (f/4 + f) / 2 = 5f/8.
@@ -236,6 +244,21 @@ def test_claim_cells_hold_the_hand_worked_statistics(worlds):
     )
     four_auc = auc[(auc.claim == 4) & (auc.score == "mean return over training")].iloc[0]
     assert four_auc.estimate == pytest.approx(5 / 8 * ((800 - 200) - (800 - 20)))
+
+
+def test_particle_cells_at_h0_compare_with_the_run_the_curve_starts_from():
+    plain, plain30 = ("ip", "sac", "none", "none", 1, 0), ("ip", "sac", "none", "none", 30, 0)
+    ae10, ae10_h1 = ("ip", "sac", "actor", "oracle", 10, 0), ("ip", "sac", "actor", "oracle", 10, 1)
+    ae_h1 = ("ip", "sac", "actor", "oracle", 1, 1)
+    lone = ("ip", "sac", "actor", "learned", 10, 3)  # no P = 1 run at H = 3: no cell
+    scores = {k: np.ones(3) for k in (plain, plain30, ae10, ae10_h1, ae_h1, lone)}
+    assert sorted(claims.particle_pairs(scores)) == sorted(
+        [
+            (plain30, plain, "ip: SAC P=30 H=0 vs P=1"),
+            (ae10, plain, "ip: SAC AE oracle P=10 H=0 vs P=1"),  # AE keeps no P = 1 run at H = 0
+            (ae10_h1, ae_h1, "ip: SAC AE oracle P=10 H=1 vs P=1"),
+        ]
+    )
 
 
 def test_not_enough_data_is_said_not_guessed(tmp_path):

@@ -289,6 +289,25 @@ def paired(scores, scale, claim: int, pairs, statistic: str, kind: str) -> list[
     return out
 
 
+def particle_pairs(scores) -> list[tuple[tuple, tuple, str]]:
+    """(P > 1 config, its P = 1 counterpart, label) for claim 6: the same method and H with one
+    particle; at H = 0, where the suites share one plain run between methods, the method's own
+    H = 0 run or else the plain agent's (`data.h0_sources`), as the curves take their H = 0."""
+    pairs = []
+    for key in scores:
+        setting, agent, exp, model, p, h = key
+        if p == 1:
+            continue
+        candidates = [(setting, agent, exp, model, 1, h)]
+        if h == 0:
+            candidates += [(setting, agent, e, m, 1, 0) for e, m in h0_sources(exp, model)]
+        base = next((c for c in candidates if c in scores), None)
+        if base is not None:
+            method = f" {ROW_LABEL[(exp, model)]}" if exp != "none" else ""
+            pairs.append((key, base, f"{setting}: {agent.upper()}{method} P={p} H={h} vs P=1"))
+    return pairs
+
+
 def comparisons(scores, scale) -> list[Comparison]:
     """Every comparison behind claims 1-6 for one score."""
     oracle = [
@@ -305,11 +324,7 @@ def comparisons(scores, scale) -> list[Comparison]:
         for k in scores
         if k[2] == "critic" and k[4] == 1 and k[5] > 0
     ]
-    particles = [
-        (k, (*k[:4], 1, k[5]), _name(*k[:5], k[5]) + " vs P=1")
-        for k in scores
-        if k[4] > 1 and k[5] > 0
-    ]
+    particles = particle_pairs(scores)
     return (
         diminishing(scores, scale, "sac", 1)
         + paired(scores, scale, 2, oracle, "S(oracle) - S(learned)", "below")
