@@ -20,6 +20,7 @@ STUDIES = (
     "ddpg-determinism",
     "discount-ablation",
     "target-variance",
+    "model-schedule",
 )
 
 # (suite, scale) -> (seed groups, runs), with the arithmetic.
@@ -53,6 +54,10 @@ COUNTS = {
     ("target-variance", "paper"): (5, 5),
     ("target-variance", "cpu"): (1, 3),
     ("target-variance", "smoke"): (1, 2),
+    # 5 envs x 2 model schedules x (CE oracle and learned at H = 5 + plain SAC at H = 0).
+    ("model-schedule", "paper"): (5 * 2 * 3, 5 * 2 * 3 * 9),
+    ("model-schedule", "cpu"): (2 * 3, 2 * 3 * 3),
+    ("model-schedule", "smoke"): (2 * 3, 2 * 3 * 2),
     # 7 method rows x 2 seeds.
     ("smoke", "smoke"): (7, 14),
 }
@@ -126,6 +131,17 @@ def test_shared_runs_between_suites(loaded):
 
     assert ids("model-accuracy") <= ids("diminishing-horizon")
     assert len(ids("discount-ablation") & ids("diminishing-horizon")) == 7 * 9
+    # model-schedule's cpu-schedule groups at the cpu scale are diminishing-horizon's, its paper
+    # ones its own (a paper-schedule setting holds its own oracle and plain SAC).
+    schedule = loaded["model-schedule"].scale("cpu").groups
+    dh = {r for g in loaded["diminishing-horizon"].scale("cpu").groups for r in g.run_ids()}
+    for g in schedule:
+        assert (
+            set(g.run_ids()) <= dh if g.spec.model_schedule == "cpu" else not set(g.run_ids()) & dh
+        )
+    assert {(g.spec.model_schedule, g.spec.method) for g in schedule} == {
+        (m, f) for m in ("cpu", "paper") for f in ("sac", "sac-ce-oracle", "sac-ce-learned")
+    }
 
 
 def test_smoke_suite_covers_every_kind(loaded):
