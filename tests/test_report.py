@@ -340,6 +340,8 @@ def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
     }
     assert rep.missing == [
         "discount_ablation: no setting run at two or more discounts (suite discount-ablation)",
+        "model_schedule_ablation: no setting run on two or more model schedules (suite "
+        "model-schedule)",
         "coverage of synthetic/test: plan unknown (no suite 'synthetic' in the repository or on "
         "disk)",
     ]
@@ -381,6 +383,35 @@ def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
     assert html.count("data:image/png;base64,") == len(rep.figures) and "abc123" in html
 
 
+def test_model_schedule_ablation_figure(tmp_path):
+    # The main grid on the cpu schedule (more runs), the model-schedule suite's paper-schedule
+    # setting beside it: plain SAC and CE oracle / learned at H = 5.
+    ip = RunSpec(env="inverted_pendulum")
+    for schedule in ("cpu", "paper"):
+        at = dataclasses.replace(ip, model_schedule=schedule)
+        add_group(tmp_path, at, lambda s: 500 + noise(s))
+        for model, score in (("oracle", 600), ("learned", 540 if schedule == "cpu" else 590)):
+            spec = dataclasses.replace(at, expansion="critic", model=model, horizon=5)
+            add_group(tmp_path, spec, lambda s, v=score: v + noise(s))
+    cpu = dataclasses.replace(ip, model_schedule="cpu", expansion="retrace", horizon=5)
+    add_group(tmp_path, cpu, lambda s: 550 + noise(s))
+    per_run = data.per_run(data.load(tmp_path))
+    fig = figures.ablation(per_run, "model_schedule")
+    assert [ax.get_title().split("\n")[0] for ax in fig.axes] == ["SAC CE oracle", "SAC CE learned"]
+    legend = [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    assert legend == ["model_schedule=cpu", "model_schedule=paper"]
+    # CE learned at H = 5: 540 on the cpu schedule, 590 on the paper's.
+    lines = {c.get_label(): c.lines[0].get_ydata() for c in fig.axes[1].containers}
+    assert list(lines["model_schedule=paper"]) == pytest.approx([500, 590])
+    assert list(lines["model_schedule=cpu"]) == pytest.approx([500, 540])
+    # The horizon figure leaves the paper-schedule setting to the ablation figure.
+    horizon = figures.horizon_summary(per_run, "sac")
+    assert [ax.get_title() for ax in horizon.axes] == ["inverted_pendulum"] * 2
+    title = " ".join(horizon.texts[0].get_text().split())
+    assert "other model schedules (1): see the model-schedule-ablation figure" in title
+    assert figures.ablation(per_run, "discount") is None
+
+
 def test_discount_ablation_figure(tmp_path):
     for d in (0.9, 0.99):
         add_group(tmp_path, RunSpec(env="inverted_pendulum", discount=d), lambda s: 500 + noise(s))
@@ -397,7 +428,7 @@ def test_discount_ablation_figure(tmp_path):
         RunSpec(env="inverted_pendulum", discount=0.9, expansion="retrace", horizon=5),
         lambda s: 550 + noise(s),
     )
-    fig = figures.discount_ablation(data.per_run(data.load(tmp_path)))
+    fig = figures.ablation(data.per_run(data.load(tmp_path)), "discount")
     assert len(fig.axes) == 1
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
         "discount=0.9",

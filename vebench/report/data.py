@@ -27,6 +27,10 @@ SETTING_FIELDS = tuple(
     for f in dataclasses.fields(RunSpec)
     if f.name not in METHOD_FIELDS + ("env", "profile_phases", "evals", "eval_episodes")
 )
+# Setting fields with an ablation figure of their own (suites discount-ablation and
+# model-schedule): runs that differ from their environment's main setting only in one of these
+# are drawn there (`figures.ablation`), and `load` keys them by `setting_but_<field>`.
+ABLATED_FIELDS = ("discount", "model_schedule")
 # Columns that exist only in runs of newer code; filled so that old stores load.
 OPTIONAL_COLUMNS = {
     "suite": "unknown",
@@ -176,9 +180,10 @@ def load(root: Path) -> Results:
             column[missing] = [defaults[field]] * int(missing.sum())
             runs_df[field] = column
     runs_df["setting"] = _setting_labels(runs_df)
-    # The discount ablation compares settings that differ only in their discount.
-    others = [f for f in SETTING_FIELDS if f != "discount" and f in runs_df]
-    runs_df["setting_but_discount"] = runs_df[["env", *others]].map(str).agg("|".join, axis=1)
+    # The ablation figures compare settings that differ only in one field.
+    for ablated in ABLATED_FIELDS:
+        others = [f for f in SETTING_FIELDS if f != ablated and f in runs_df]
+        runs_df[f"setting_but_{ablated}"] = runs_df[["env", *others]].map(str).agg("|".join, axis=1)
     runs_df["method_label"] = runs_df.apply(method_label, axis=1)
     metrics_df = pd.concat(metrics, ignore_index=True).drop_duplicates(
         ["run_id", "env_step", "metric"]
@@ -199,6 +204,7 @@ def metric_frame(res: Results, metric: str) -> pd.DataFrame:
         "method_label",
         *METHOD_FIELDS,
         "discount",
+        "model_schedule",
         "seed",
         "status",
     ]
@@ -244,11 +250,12 @@ def per_run(res: Results) -> pd.DataFrame:
     keys = [
         "run_id",
         "setting",
-        "setting_but_discount",
+        *(f"setting_but_{field}" for field in ABLATED_FIELDS),
         "env",
         "method_label",
         *METHOD_FIELDS,
         "discount",
+        "model_schedule",
         "seed",
         "status",
         "wall_s",

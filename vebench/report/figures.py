@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 
 from vebench.report import stats
 from vebench.report.data import (
+    ABLATED_FIELDS,
     EXPANSION_SHORT,
     METHOD_ROWS,
     ROW_LABEL,
@@ -200,25 +201,33 @@ def _errorbar(ax, xs, estimates, label, **style) -> None:
     ax.errorbar(xs, values, yerr=[lo, hi], label=label, capsize=2, marker="o", ms=3, **style)
 
 
-def _discount_ablated(summary: pd.DataFrame) -> set[tuple]:
-    """(setting_but_discount, agent, expansion, model, particles) of the methods run at H > 0
-    at two or more discounts: the panels of `discount_ablation`."""
+# field -> (its values in a title, the figure's name) of each ablation figure.
+ABLATION_FIGURE = {
+    "discount": ("discounts", "discount-ablation"),
+    "model_schedule": ("model schedules", "model-schedule-ablation"),
+}
+
+
+def _ablated(summary: pd.DataFrame, field: str) -> set[tuple]:
+    """(setting_but_<field>, agent, expansion, model, particles) of the methods run at H > 0
+    at two or more values of `field` (a `data.ABLATED_FIELDS` name): the panels of
+    `ablation(summary, field)`."""
     out = set()
-    for base, g in summary.groupby("setting_but_discount"):
+    for base, g in summary.groupby(f"setting_but_{field}"):
         at_h = g[g.horizon > 0].groupby(["agent", "expansion", "model", "particles"])
-        discounts = at_h.discount.nunique()
-        out |= {(base, *key) for key in discounts[discounts >= 2].index}
+        values = at_h[field].nunique()
+        out |= {(base, *key) for key in values[values >= 2].index}
     return out
 
 
-def _drawn_by_discount_ablation(summary: pd.DataFrame, agent: str) -> set[str]:
+def _drawn_by_ablation(summary: pd.DataFrame, agent: str, field: str) -> set[str]:
     """The settings of `agent` that differ from their environment's main setting (the one of
-    most runs among those equal but for the discount) only by the discount, and whose every
-    method run at H > 0 the discount-ablation figure draws."""
-    ablated = _discount_ablated(summary)
+    most runs among those equal but for `field`) only by `field`, and whose every method run at
+    H > 0 the ablation figure of `field` draws."""
+    ablated = _ablated(summary, field)
     s = summary[summary.agent == agent]
     out = set()
-    for base, g in s.groupby("setting_but_discount"):
+    for base, g in s.groupby(f"setting_but_{field}"):
         main = g.setting.value_counts().idxmax()
         for setting, gs in g[g.setting != main].groupby("setting"):
             methods = gs[gs.horizon > 0][["expansion", "model", "particles"]].drop_duplicates()
@@ -230,18 +239,22 @@ def _drawn_by_discount_ablation(summary: pd.DataFrame, agent: str) -> set[str]:
 def horizon_summary(summary: pd.DataFrame, agent: str):
     """Final return (top row) and area under the learning curve (bottom row) against H: IQM
     over seeds with its 95% bootstrap interval, one line per method, one column per setting;
-    settings that are the main setting at another discount, drawn by `discount_ablation`, are
-    left to it (the title says so). summary: `data.per_run` rows."""
+    settings that are the main setting at another discount or model schedule, drawn by
+    `ablation`, are left to it (the title says so). summary: `data.per_run` rows."""
     s = summary[summary.agent == agent]
     rows = _rows(s, agent, False) + _rows(s, agent, True)
     if not rows:
         return None
     with_rows = set(_settings_with_rows(s, agent, False)) | set(_settings_with_rows(s, agent, True))
-    elsewhere = with_rows & _drawn_by_discount_ablation(summary, agent)
-    settings = in_paper_order(with_rows - elsewhere)
     title = f"{agent.upper()}: return against horizon (IQM, 95% bootstrap CI over seeds)"
-    if elsewhere:
-        title += f"; other discounts ({len(elsewhere)}): see the discount-ablation figure"
+    settings = with_rows
+    for field in ABLATED_FIELDS:
+        elsewhere = settings & _drawn_by_ablation(summary, agent, field)
+        settings = settings - elsewhere
+        if elsewhere:
+            values, figure = ABLATION_FIGURE[field]
+            title += f"; other {values} ({len(elsewhere)}): see the {figure} figure"
+    settings = in_paper_order(settings)
     fig, axes = _grid(2, len(settings), title, min_width=MAIN_FIGURE_WIDTH)
     cmap = matplotlib.colormaps["tab10"]
     for i, (score, name) in enumerate(
@@ -436,13 +449,14 @@ def target_variance(tv: pd.DataFrame, returns: pd.DataFrame):
     return fig
 
 
-def discount_ablation(summary: pd.DataFrame):
-    """Final return (IQM, 95% CI) against H, one line per discount, one panel per setting and
-    method that was run at H > 0 at several discounts (a method of the setting's main grid run
-    at one discount only has no panel, though its H = 0 runs are shared)."""
+def ablation(summary: pd.DataFrame, field: str):
+    """Final return (IQM, 95% CI) against H, one line per value of `field` (a
+    `data.ABLATED_FIELDS` name: the discount, the model schedule), one panel per setting and
+    method that was run at H > 0 at several values (a method of the setting's main grid run at
+    one value only has no panel, though its H = 0 runs are shared). None without such a method."""
     panels = []
-    ablated = _discount_ablated(summary)
-    for base, g in summary.groupby("setting_but_discount"):
+    ablated = _ablated(summary, field)
+    for base, g in summary.groupby(f"setting_but_{field}"):
         for agent in sorted(g.agent.unique()):
             panels += [
                 (g, agent, exp, model, p)
@@ -452,22 +466,24 @@ def discount_ablation(summary: pd.DataFrame):
     if not panels:
         return None
     fig, axes = _grid(
-        1, len(panels), "discount ablation: final return against H (IQM, 95% bootstrap CI)"
+        1,
+        len(panels),
+        f"{ABLATION_FIGURE[field][1].replace('-', ' ')}: final return against H (IQM, 95% "
+        "bootstrap CI)",
     )
     for j, (g, agent, exp, model, p) in enumerate(panels):
         ax = axes[0, j]
-        discounts = sorted(g.discount.unique())
+        values = sorted(g[field].unique())
         cmap = matplotlib.colormaps["plasma"]
-        for k, d in enumerate(discounts):
-            gd = g[g.discount == d]
-            est = _horizon_estimates(gd, None, agent, exp, model, p, "final")
+        for k, v in enumerate(values):
+            est = _horizon_estimates(g[g[field] == v], None, agent, exp, model, p, "final")
             if not est.empty:
                 _errorbar(
                     ax,
                     est.horizon,
                     est.estimate,
-                    f"discount={d}",
-                    color=cmap(0.85 * k / max(len(discounts) - 1, 1)),
+                    f"{field}={v}",
+                    color=cmap(0.85 * k / max(len(values) - 1, 1)),
                 )
         _decorate(
             ax,

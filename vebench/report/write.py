@@ -86,6 +86,8 @@ MISSING_BECAUSE = {
     "model_error": "no run with the learned model (suites model-accuracy, diminishing-horizon)",
     "target_variance": "no target-variance results (tv_* metrics; suite target-variance)",
     "discount_ablation": "no setting run at two or more discounts (suite discount-ablation)",
+    "model_schedule_ablation": "no setting run on two or more model schedules (suite "
+    "model-schedule)",
     "divergence": "no run diverged",
 }
 
@@ -176,9 +178,15 @@ def build(res: data.Results, source: str) -> Report:
     )
     add(
         "discount_ablation",
-        figures.discount_ablation(per_run),
+        figures.ablation(per_run, "discount"),
         "discount ablation: final return against H by discount",
         reasons["discount_ablation"],
+    )
+    add(
+        "model_schedule_ablation",
+        figures.ablation(per_run, "model_schedule"),
+        "model-schedule ablation: final return against H by the learned model's schedule",
+        reasons["model_schedule_ablation"],
     )
 
     cells = claims.all_cells(per_run, res.metrics)
