@@ -236,3 +236,22 @@ def test_retrace_target_stops_at_truncation_and_termination():
         jax.random.PRNGKey(0),
     )
     np.testing.assert_allclose(got, [1.0], rtol=1e-6)
+
+
+def test_actor_expansion_has_no_pathwise_signal_when_every_rollout_ends_before_h():
+    """InvertedPendulum pays 1 per step alive whatever the action, so AE's objective without
+    entropy reaches the policy only through rollouts alive at step H. From the random prefill
+    with the initial policy, no 20-step rollout is (the pole falls in about 9 steps): the
+    gradient is exactly 0. At H = 1 most rollouts are alive and the gradient is not 0."""
+    from vebench.diagnostics import actor_expansion_signal
+    from vebench.spec import RunSpec
+    from vebench.train import make_train
+
+    out = {}
+    for h in (1, 20):
+        spec = RunSpec(env="inverted_pendulum", expansion="actor", model="oracle", horizon=h)
+        p = make_train(spec).programs
+        state = jax.jit(p.prefill)(jax.jit(p.init)(jax.random.PRNGKey(0)))
+        out[h] = [float(x) for x in jax.jit(lambda s, p=p: actor_expansion_signal(p, s))(state)]
+    assert out[20] == [0.0, 0.0]
+    assert out[1][0] > 0.5 and out[1][1] > 0.1

@@ -8,7 +8,9 @@ from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
+import optax
 
+from vebench import expansion as ve
 from vebench import replay as rb
 from vebench.dynamics import OracleDynamics
 from vebench.target_analysis import target_statistics
@@ -74,3 +76,28 @@ def target_variance(p: RunPrograms, state: TrainState) -> dict[str, jax.Array]:
         key,
     )
     return {f"tv_{k}": v for k, v in out.items()}
+
+
+def actor_expansion_signal(p: RunPrograms, state: TrainState, samples: int = 1024):
+    """What actor expansion's objective can teach the actor from `samples` replay states, for
+    the run's horizon H and model: (alive, grad_norm), the share of H-step rollouts with the
+    current policy not past a terminal at step H, and the global norm of the policy gradient of
+    the objective without its entropy terms (alpha = 0). Where the reward does not depend on
+    the action (InvertedPendulum: 1 per step alive), that gradient flows only through the
+    terminal values of the rollouts alive at H, so it is exactly 0 when none is. Scalars []."""
+    agent, spec = p.agent, p.spec
+    key = jax.random.fold_in(state.key, 23)
+    batch = rb.sample(state.replay, key, samples)
+    q_fn = agent.q_fn(state.agent.critic, state.obs_norm)
+    act = agent.act_fn(state.agent.policy, state.obs_norm)
+    roll = ve.rollout(
+        agent.model, state.model, act, batch.obs, batch.q, batch.qd, spec.horizon, key
+    )
+
+    def objective(policy):
+        act = agent.act_fn(policy, state.obs_norm)
+        return ve.actor_expansion_objective(
+            agent.model, state.model, act, q_fn, batch, 0.0, spec.discount, spec.horizon, 1, key
+        )[0]
+
+    return roll.alive_last.mean(), optax.tree.norm(jax.grad(objective)(state.agent.policy))
