@@ -687,7 +687,16 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     walls = coverage.walls_of(runs)
     assert sorted(walls.values()) == [50.0, 100.0, 100.0, 400.0, 400.0]
     lines = coverage.wall_estimates(plan.groups, walls)
-    assert lines["sac-retrace H={} P=1 on point_mass"] == pytest.approx((0.0, 100.0), abs=1e-9)
+    retrace = coverage.method_key(by_label["sac-retrace H=1 P=1"])
+    assert lines[retrace] == pytest.approx((0.0, 100.0), abs=1e-9)
+    # Another suite's group of the same label but another spec (here: the other model
+    # schedule) is another method: no estimate from Retrace's line.
+    at_2 = by_label["sac-retrace H=2 P=1"]
+    schedule = "cpu" if at_2.spec.model_schedule == "paper" else "paper"
+    other = dataclasses.replace(at_2, spec=dataclasses.replace(at_2.spec, model_schedule=schedule))
+    assert by_label["sac-retrace H=2 P=1"].label == other.label
+    assert coverage._estimate(by_label["sac-retrace H=2 P=1"], lines) == pytest.approx(200.0)
+    assert coverage._estimate(other, lines) is None
     table, _ = coverage.coverage(runs)
     (row,) = table.to_dict("records")
     assert row["still_to_run"] == "sac H=0 P=1; sac-retrace H=2,8 P=1"

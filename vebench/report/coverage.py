@@ -17,6 +17,7 @@ unestimated rather than guess them from another method.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -24,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from vebench import suite as suites
+from vebench.spec import RunSpec
 
 COLUMNS = [
     "suite",
@@ -94,19 +96,26 @@ def walls_of(runs: pd.DataFrame) -> dict[str, float]:
     return dict(zip(ok.run_id.astype(str), seconds, strict=True))
 
 
-def wall_estimates(groups, walls: dict[str, float]) -> dict[str, tuple[float, float]]:
-    """Per method and setting (`_without_h` of a group label): (a, b) of the least-squares line
-    wall = a + b H through its recorded groups' walls, where it has two or more horizons.
+def method_key(group) -> RunSpec:
+    """A seed group's spec with its horizon blanked: the groups of one method and setting at
+    every H share it. Labels would not do: a label names only the fields its suite varies, so
+    two suites' labels can be equal for different specs (the paper's model schedule and
+    diminishing-horizon's cpu one)."""
+    return dataclasses.replace(group.spec, horizon=-1)
+
+
+def wall_estimates(groups, walls: dict[str, float]) -> dict[RunSpec, tuple[float, float]]:
+    """Per method and setting (`method_key`): (a, b) of the least-squares line wall = a + b H
+    through its recorded groups' walls, where it has two or more horizons.
 
     groups: seed groups of the plans. walls: `walls_of` the runs. A group counts when every one
     of its runs has a wall; its wall is theirs (one program trains them all)."""
-    points: dict[str, dict[int, float]] = {}
+    points: dict[RunSpec, dict[int, float]] = {}
     for group in groups:
-        key, h = _without_h(group.label)
         ids = group.run_ids()
-        if h is None or not all(r in walls for r in ids):
+        if not all(r in walls for r in ids):
             continue
-        points.setdefault(key, {})[h] = max(walls[r] for r in ids)
+        points.setdefault(method_key(group), {})[group.spec.horizon] = max(walls[r] for r in ids)
     lines = {}
     for key, by_h in points.items():
         if len(by_h) >= 2:
@@ -116,13 +125,13 @@ def wall_estimates(groups, walls: dict[str, float]) -> dict[str, tuple[float, fl
     return lines
 
 
-def _estimate(group, lines: dict[str, tuple[float, float]]) -> float | None:
+def _estimate(group, lines: dict[RunSpec, tuple[float, float]]) -> float | None:
     """Seconds the group would take by its method's line (never below zero), None without one."""
-    key, h = _without_h(group.label)
-    if h is None or key not in lines:
+    key = method_key(group)
+    if key not in lines:
         return None
     intercept, slope = lines[key]
-    return max(intercept + slope * h, 0.0)
+    return max(intercept + slope * group.spec.horizon, 0.0)
 
 
 def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines) -> list[dict]:
