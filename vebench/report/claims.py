@@ -601,13 +601,18 @@ def all_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
     return cells
 
 
+def _pools_by_part(cells: list[Cell]) -> dict[str, Cell | None]:
+    """part -> the pooled cell of that half's cells with enough seeds (`pooled`; None without
+    one); one part ('') for a claim of one test."""
+    usable = [c for c in cells if c.estimate.n >= MIN_SEEDS]
+    parts = sorted({c.part for c in cells})
+    return {part: pooled([c for c in usable if c.part == part]) for part in parts}
+
+
 def claim_pools(cells: list[Cell]) -> list[Cell]:
     """The pooled cells of a claim's tests: one, or one per half for a claim of two halves
     (7, 8); none for timings or without cells of enough seeds."""
-    usable = [c for c in cells if c.estimate.n >= MIN_SEEDS and c.comparison is not None]
-    parts = sorted({c.part for c in usable})
-    pools = [pooled([c for c in usable if c.part == part]) for part in parts]
-    return [p for p in pools if p is not None]
+    return [p for p in _pools_by_part(cells).values() if p is not None]
 
 
 def seeds_needed(cells: list[Cell]) -> str:
@@ -647,8 +652,8 @@ def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
     usable = [c for c in cells if c.estimate.n >= MIN_SEEDS]
     if not usable:
         return f"too few seeds (n = {max(c.estimate.n for c in cells)})", None
-    parts = sorted({c.part for c in cells})
-    pools = {part: pooled([c for c in usable if c.part == part]) for part in parts}
+    pools = _pools_by_part(cells)
+    parts = list(pools)
     if len(parts) == 1:
         pool = pools[parts[0]]
         return (pool.verdict if pool else "inconclusive"), pool

@@ -144,6 +144,13 @@ def yuen_se(sd: float, n: int) -> tuple[float, float]:
     return se, float(h - 1)
 
 
+def welch_df(terms: np.ndarray, dfs: np.ndarray) -> float:
+    """Welch-Satterthwaite degrees of freedom of a sum of variance terms (w_k se_k)^2 with
+    their own degrees of freedom; terms of zero variance do not count. terms, dfs: [K]."""
+    used = terms > 0
+    return float(terms.sum()) ** 2 / float(np.sum(terms[used] ** 2 / dfs[used]))
+
+
 def contrast(
     samples: Sequence[np.ndarray],
     weights: Sequence[float],
@@ -180,8 +187,7 @@ def contrast(
         if no_spread_sd is not None:  # spread asked for and none found anywhere: no interval
             return Estimate(value, float("nan"), float("nan"), n)
         return Estimate(value, value, value, n, 0.0, float(dfs.min()))
-    used = terms > 0
-    df = var**2 / float(np.sum(terms[used] ** 2 / dfs[used]))
+    df = welch_df(terms, dfs)
     half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, df)) * np.sqrt(var)
     return Estimate(value, value - half, value + half, n, float(np.sqrt(var)), df)
 
@@ -230,10 +236,8 @@ def seeds_for_power(
         return None
     for n in range(min_n, max_n + 1):
         terms = np.array([(w * yuen_se(sd, n)[0]) ** 2 for w, sd in zip(weights, sds, strict=True)])
-        df_each = yuen_se(1.0, n)[1]
-        used = terms > 0
         var = float(terms.sum())
-        df = var**2 / float(np.sum(terms[used] ** 2 / df_each))
+        df = welch_df(terms, np.full(len(terms), yuen_se(1.0, n)[1]))
         need = stats.t.ppf(0.5 + CONFIDENCE / 2, df) + stats.t.ppf(power, df)
         if gap / np.sqrt(var) >= need:
             return n
