@@ -574,6 +574,81 @@ def time_table_cli(
     typer.echo(f"csv: {csv}")
 
 
+@app.command("time")
+def time_cli(
+    suite: Annotated[str, typer.Argument(help="a suite name (see `vebench list`) or a .toml path")],
+    scale: Annotated[str, typer.Option(help="smoke, cpu or paper")],
+    out: Annotated[
+        Path | None,
+        typer.Option(help="results directory the timings go in (default results/SUITE/SCALE)"),
+    ] = None,
+    only: Annotated[
+        list[str] | None,
+        typer.Option(help="keep the seed groups whose FIELD is one of the values (as for run)"),
+    ] = None,
+    seeds: Annotated[
+        str | None, typer.Option(help="the seeds of every group instead of the scale's")
+    ] = None,
+    rounds: Annotated[int, typer.Option(help="rounds of bursts; a part's cost is the median")] = 3,
+    burst: Annotated[float, typer.Option(help="seconds of one timed burst of a part")] = 2.0,
+    cache_dir: Annotated[Path | None, typer.Option(help="JAX compilation cache")] = DEFAULT_CACHE,
+) -> None:
+    """Measure how long each seed group of SUITE at SCALE would train on this machine, without
+    training it: short interleaved bursts of each group's parts (`vebench.timing`), so every
+    group sees the same host load. Writes OUT/timings/SUITE-SCALE-STAMP-PID.csv after every
+    round; `vebench report` and `vebench time-table` show them beside the full runs' walls.
+
+    Exit status: 0, or 2 for bad input (nothing written).
+    """
+    from vebench import suite as suites
+
+    try:
+        loaded = suites.load(suite)
+        chosen = loaded.scale(scale)
+        if only:
+            chosen = chosen.only(suites.parse_only(only))
+    except suites.SuiteError as exc:
+        fail(str(exc))
+    if seeds is not None:
+        try:
+            chosen = chosen.with_seeds(tuple(parse_seeds(seeds)))
+        except SpecError as exc:
+            fail(f"--seeds: {exc}")
+    if not 1 <= rounds <= 100:
+        fail(f"bad --rounds {rounds}; allowed: an integer from 1 to 100")
+    if not 0.05 <= burst <= 600:
+        fail(f"bad --burst {burst}; allowed: seconds from 0.05 to 600")
+    out = out if out is not None else Path("results") / loaded.name / scale
+    check_output(out, "--out", 100_000)
+    import datetime
+
+    from vebench import results, timing
+
+    enable_compilation_cache(cache_dir)
+    stamp = datetime.datetime.now(datetime.UTC)
+    path = timing.timings_path(
+        out, loaded.name, scale, stamp.strftime("%Y%m%dT%H%M%SZ"), os.getpid()
+    )
+    tags = {"suite": loaded.name, "scale": scale}
+    prov = results.provenance()
+    measured_at = stamp.isoformat(timespec="seconds").replace("+00:00", "Z")
+    echo = lambda line: typer.echo(line, err=True)  # noqa: E731
+    on_round = lambda timers, r: timing.write_timings(  # noqa: E731
+        path, timers, tags, prov, measured_at
+    )
+    on_sigterm_interrupt()
+    try:
+        timers = timing.measure(
+            list(chosen.groups), echo, rounds=rounds, burst_s=burst, on_round=on_round
+        )
+    except KeyboardInterrupt as exc:
+        interrupted(exc, "the rounds finished so far are in the timings file")
+    except outputs.WriteError as exc:
+        write_failed(exc)
+    typer.echo(timing.format_timings(timers))
+    typer.echo(f"timings: {path}")
+
+
 @app.command("status")
 def status_cli(
     results_dir: Annotated[Path, typer.Argument(help="results directory")],

@@ -30,7 +30,7 @@ from vebench.spec import RunSpec
 PHASES = ("collect", "model_fit", "update")
 PHASE_METRIC = {"collect": "collect", "model_fit": "model", "update": "update"}
 # Programs whose iteration count is an argument shared by the seeds (not vmapped).
-COUNTED = ("interval",)
+COUNTED = ("interval", "agent_iterations", "model_minibatches")
 
 
 @dataclasses.dataclass
@@ -74,6 +74,17 @@ class Trainer:
             "collect": lambda s: p.collect(s, False),
             "model_fit": lambda s: p.fit_model(s, p.step_minibatches(s)),
             "update": lambda s: jax.lax.scan(lambda s, _: p.update(s), s, None, length=E)[0],
+            # Counted parts of a run for `vebench.timing`: k collection iterations without
+            # the model fit (collection and E agent updates each), and k model minibatches.
+            "agent_iterations": lambda s, k: jax.lax.fori_loop(
+                0,
+                k,
+                lambda _, s: jax.lax.scan(
+                    lambda s, _: p.update(s), p.collect(s, False), None, length=E
+                )[0],
+                s,
+            ),
+            "model_minibatches": lambda s, k: p.fit_model(s, k),
         }[name]
 
     def _program(self, name: str) -> Callable:
@@ -99,6 +110,14 @@ class Trainer:
             self._executables[(name, seeds)] = self._program(name).lower(*args).compile()
             times["compile"] += time.perf_counter() - t0
         return self._executables[(name, seeds)]
+
+    def executables(self, names, seeds: int) -> tuple[dict[str, Callable], float]:
+        """The compiled programs `names` for `seeds` vmapped seeds (kept, as `train` keeps
+        them), and the seconds their compilation took. Keys are uint32 [seeds, 2]."""
+        keys = jax.ShapeDtypeStruct((seeds, 2), jnp.uint32)
+        state = jax.eval_shape(self._program("init"), keys)
+        times = {"compile": 0.0}
+        return {n: self._compiled(n, keys, state, times) for n in names}, times["compile"]
 
     def _profile_phases(self, state: TrainState, compiled) -> dict[str, float]:
         """Each phase's share of one collection iteration, from timing its program alone."""

@@ -1,0 +1,103 @@
+"""Controlled timing (`vebench time`, `vebench.timing`): the workload counted by hand, the
+estimate's sum, a real measurement of the tiny suite, and bad input."""
+
+import dataclasses
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from vebench import timing
+from vebench.cli import app
+from vebench.spec import RunSpec
+
+# The tiny suite's spec with CE on the learned model: point mass, 600 steps, one environment,
+# 256 prefill steps, 2 evaluations, model minibatches of 256.
+TINY_CE_LEARNED = dict(
+    env="point_mass",
+    steps=600,
+    min_replay=256,
+    batch_size=32,
+    evals=2,
+    eval_episodes=4,
+    hidden=(32, 32),
+    expansion="critic",
+    model="learned",
+    horizon=2,
+)
+
+
+def _spec(**changes):
+    return RunSpec(**{**TINY_CE_LEARNED, **changes}).resolve()
+
+
+def test_workload_counts_the_runs_parts_by_hand():
+    # 600 steps - 256 prefill = 344 training collection steps over 2 evaluations.
+    # Paper schedule, one epoch after each step i = 1..344 on a replay of 256 + i transitions:
+    # floor((256 + i) / 256) = 1 for i = 1..255 (255 minibatches), 2 for i = 256..344 (89 x 2
+    # = 178): 433 after the pre-training.
+    assert timing.workload(_spec(model_schedule="paper")) == timing.Workload(344, 433, 2, 0)
+    # cpu schedule, 1/20 epoch: floor((256 + i) / 5120) = 0, so its minimum of 1 per step: 344.
+    assert timing.workload(_spec(model_schedule="cpu")) == timing.Workload(344, 344, 2, 0)
+    # Retrace trains no model; a target-variance run analyses its targets at every evaluation.
+    assert timing.workload(_spec(expansion="retrace", model="none")) == timing.Workload(
+        344, 0, 2, 0
+    )
+    tv = _spec(expansion="none", model="none", horizon=0, tv_horizons=(0, 1))
+    assert timing.workload(tv) == timing.Workload(344, 0, 2, 2)
+
+
+def test_train_seconds_is_the_sum_of_the_parts():
+    costs = timing.PartCosts(
+        prefill_s=1.5, iteration_s=0.01, minibatch_s=0.07, evaluate_s=0.2, analysis_s=0.5
+    )
+    # 1.5 + 344 x 0.01 + 433 x 0.07 + 2 x 0.2 + 2 x 0.5 = 1.5 + 3.44 + 30.31 + 0.4 + 1.0
+    assert timing.train_seconds(timing.Workload(344, 433, 2, 2), costs) == pytest.approx(36.65)
+    assert timing.train_seconds(timing.Workload(344, 0, 2, 0), costs) == pytest.approx(5.34)
+
+
+def test_config_id_names_the_configuration_not_the_seeds():
+    a, b = _spec(), _spec(horizon=3)
+    assert timing.config_id(a) == timing.config_id(dataclasses.replace(a))
+    assert timing.config_id(a) != timing.config_id(b)
+
+
+def test_time_measures_every_group_and_writes_its_rows(tiny, tmp_path):
+    out = tmp_path / "store"
+    args = ["time", str(tiny), "--scale", "smoke", "--out", str(out)]
+    args += ["--rounds", "2", "--burst", "0.05", "--cache-dir", str(tmp_path / "cache")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    files = list((out / "timings").glob("tiny-smoke-*.csv"))
+    assert len(files) == 1
+    rows = pd.read_csv(files[0])
+    assert list(rows.label) == ["sac H=0 P=1 on point_mass", "sac-retrace H=2 P=1 on point_mass"]
+    assert (rows.rounds == 2).all() and (rows.program_seeds == "0,1").all()
+    assert (rows.iterations == 344).all() and (rows.model_minibatches == 0).all()
+    assert (rows[["prefill_s", "iteration_s", "evaluate_s"]] > 0).all().all()
+    by_hand = rows.prefill_s + rows.iterations * rows.iteration_s + rows.evals * rows.evaluate_s
+    assert rows.train_s.to_numpy() == pytest.approx(by_hand.to_numpy())
+    assert rows.config_id.is_unique and (rows.suite == "tiny").all()
+    assert rows.git_commit.notna().all() and rows.device.str.startswith("cpu").all()
+    read = timing.read_timings(tmp_path)
+    assert len(read) == 2 and set(read.timings_file) == {str(files[0])}
+    assert "sac-retrace H=2 P=1 on point_mass | 2 |" in result.output
+
+
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["--rounds", "0"], "bad --rounds 0; allowed: an integer from 1 to 100"),
+        (["--burst", "0"], "bad --burst 0.0; allowed: seconds from 0.05 to 600"),
+        (["--only", "horizon=7"], "--only horizon=7: no seed group"),
+        (["--seeds", "3-1"], "--seeds: bad seeds '3-1'"),
+    ],
+)
+def test_time_bad_input_exits_2_and_writes_nothing(tiny, tmp_path, extra, message):
+    out = tmp_path / "store"
+    args = ["time", str(tiny), "--scale", "smoke", "--out", str(out), *extra]
+    result = CliRunner().invoke(app, [*args, "--cache-dir", str(tmp_path / "cache")])
+    assert result.exit_code == 2, result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and message in lines[0], result.output
+    assert not out.exists() and not (tmp_path / "cache").exists()
