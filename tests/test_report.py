@@ -5,6 +5,7 @@ must exist with its panels and lines; an empty or partial directory must say wha
 Nothing here trains."""
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from vebench import results
+from vebench import results, timing
 from vebench.cli import app
 from vebench.experiment import run_rows, tidy_metrics
 from vebench.report import claims, data, figures, stats, timetable, write
@@ -471,6 +472,62 @@ def test_time_table_shows_the_measured_times_and_ratios(worlds):
     assert timetable.human(42) == "42s" and timetable.human(3 * 3600 + 20 * 60) == "3h20m"
 
 
+def write_timings(root, seconds: dict, host_load: float = 3.0) -> None:
+    """A `vebench time` file under `root`: one row per spec with its estimated seconds."""
+    rows = []
+    for spec, train_s in seconds.items():
+        spec = spec.resolve()
+        rows.append(
+            {
+                "config_id": timing.config_id(spec),
+                "spec_json": json.dumps(spec.to_dict(), sort_keys=True),
+                "label": spec.method,
+                "program_seeds": "0,1,2",
+                "train_s": train_s,
+                "host_load": host_load,
+                "host_cores": 2,
+                "measured_at": "2026-12-16T18:00:00Z",
+                **PROV,
+            }
+        )
+    (root / "timings").mkdir(parents=True)
+    pd.DataFrame(rows).to_csv(root / "timings" / "t.csv", index=False)
+
+
+def test_controlled_timings_make_their_time_table_and_decide_claim_10(worlds, tmp_path):
+    """The walls of the world where the paper holds make Retrace faster at H = 5 (CE 350 s,
+    Retrace 125 s); timings measured by `vebench time` say CE oracle 25 s, Retrace 50 s, SAC
+    100 s: claim 10's CE-oracle cell is taken from them (0.5x, contradicted), the CE-learned
+    cell, not timed, from the walls."""
+    env = "inverted_pendulum"
+    ce5 = RunSpec(env=env, expansion="critic", model="oracle", horizon=5)
+    write_timings(
+        tmp_path,
+        {
+            RunSpec(env=env): 100.0,
+            ce5: 25.0,
+            RunSpec(env=env, expansion="retrace", horizon=5): 50.0,
+        },
+    )
+    res = worlds["holds"]
+    timings = data.timed_configurations(tmp_path, res.runs)
+    assert list(timings.setting) == [env] * 3  # the label the runs of that setting have
+    table = timetable.timed(timings).set_index(["method", "horizon"])
+    assert table.loc[("SAC-CE (oracle)", 5), "seconds"] == 25.0
+    assert table.loc[("SAC-CE (oracle)", 5), "ratio_h0"] == 0.25
+    assert table.loc[("SAC-Retrace", 5), "host_load"] == 3.0
+    cells = {c.where: c for c in claims.timing_cells(data.per_run(res), timings)}
+    oracle = cells[f"{env}: SAC CE oracle vs Retrace H=5 on cpu:cpu"]
+    assert oracle.estimate.value == 0.5 and oracle.verdict == "contradicted"
+    assert "timed by `vebench time`" in oracle.note
+    # Not timed: the learned-model cell keeps the walls (and so, the other settings).
+    learned = cells[f"{env}: SAC CE learned vs Retrace H=5 on cpu:cpu"]
+    assert learned.estimate.value == pytest.approx(330 / 105) and "full-run walls" in learned.note
+    assert "timed by" not in cells[f"{env}: DDPG CE oracle vs Retrace H=5 on cpu:cpu"].note
+    rep = write.build(dataclasses.replace(res, timings=timings), "store")
+    assert "time_table_timed" in rep.tables and "vebench time" in rep.tables["time_table_timed"][1]
+
+
 def test_time_table_says_how_loaded_the_host_was(tmp_path):
     """Plain SAC trained at load 1.0 throughout, CE H = 5 at 2, 3, 4, 5 over its four intervals
     (mean 3.5), on 2 cores: the cells carry those loads, the SAC-CE row their range."""
@@ -599,6 +656,7 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
             "runs_done": 3,
             "hours_done": 0.0,  # plain SAC's group: 100 s
             "still_to_run": "sac-retrace H=1,2 P=1",
+            "timed": 0,
             "unestimated": 2,
         }
     ]
@@ -606,7 +664,10 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
     write.write(rep, tmp_path / "report")
     md = (tmp_path / "report" / "report.md").read_text()
     assert md.index("## coverage") < md.index("## summary")
-    assert "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | 0 | sac-retrace H=1,2 P=1 |  | 2 |" in md
+    assert (
+        "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | 0 | sac-retrace H=1,2 P=1 |  | 0 | 2 |"
+        in md
+    )
     path.unlink()  # a suite no longer on disk: its plan is unknown, and the report says so
     table, notes = coverage.coverage(res.runs)
     assert table.empty and notes == [
@@ -703,6 +764,20 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     assert row["hours_done"] == round(500.0 / 3600, 1)  # the two whole Retrace groups: 0.1
     assert row["est_hours"] == round(1000.0 / 3600, 1)  # 0.3
     assert row["unestimated"] == 1  # plain SAC: no whole group recorded, no estimate
+    # A group measured by `vebench time` takes its measurement: plain SAC's 720 s (the median
+    # of 600 and 720 and 900); a measurement of another seed count is another program.
+    sac = by_label["sac H=0 P=1"]
+    seeds = ",".join(map(str, sac.seeds))
+    timings = pd.DataFrame(
+        {
+            "config_id": [timing.config_id(sac.spec)] * 4,
+            "program_seeds": [seeds, seeds, seeds, "0"],
+            "train_s": [600.0, 720.0, 900.0, 5.0],
+        }
+    )
+    (row,) = coverage.coverage(runs, timings)[0].to_dict("records")
+    assert row["est_hours"] == round(1720.0 / 3600, 1)  # 0.5
+    assert (row["timed"], row["unestimated"]) == (1, 0)
 
 
 def test_coverage_merges_labels_that_differ_only_in_h():

@@ -557,21 +557,28 @@ def time_table_cli(
     from vebench.report import data, timetable, write
 
     res = data.load(results_dir)
-    table = timetable.measured(data.per_run(res)) if not res.empty else None
-    if table is None or table.empty:
+    tables = {}
+    if not res.empty:
+        tables[csv] = (timetable.NOTE, timetable.measured(data.per_run(res)))
+    if not res.timings.empty:
+        timed_csv = csv.with_name(csv.stem + "_timed" + csv.suffix)
+        tables[timed_csv] = (timetable.TIMED_NOTE, timetable.timed(res.timings))
+    tables = {path: (note, t) for path, (note, t) in tables.items() if not t.empty}
+    if not tables:
         typer.echo(
             f"no timed runs in {results_dir}: run `vebench run SUITE --scale SCALE --out "
-            f"{results_dir}` first; nothing written"
+            f"{results_dir}` (or `vebench time`) first; nothing written"
         )
         return
-    if compare_paper:
-        table = timetable.with_paper(table)
-    typer.echo(timetable.markdown(table, compare_paper))
-    try:
-        write.write_table(table, csv)
-    except outputs.WriteError as exc:
-        write_failed(exc)
-    typer.echo(f"csv: {csv}")
+    for path, (note, table) in tables.items():
+        if compare_paper:
+            table = timetable.with_paper(table)
+        typer.echo(timetable.markdown(table, compare_paper, note) + "\n")
+        try:
+            write.write_table(table, path)
+        except outputs.WriteError as exc:
+            write_failed(exc)
+        typer.echo(f"csv: {path}")
 
 
 @app.command("time")

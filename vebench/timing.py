@@ -231,6 +231,7 @@ def timing_row(timer: GroupTimer, tags: dict, prov: dict, measured_at: str) -> d
     spec, costs, work = timer.trainer.spec, timer.costs(), timer.work
     return {
         "config_id": config_id(spec),
+        "spec_json": json.dumps(spec.to_dict(), sort_keys=True),
         "label": timer.group.label,
         "method": spec.method,
         **spec.to_dict(),

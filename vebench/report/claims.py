@@ -545,44 +545,59 @@ def target_cells(tv: pd.DataFrame) -> list[Cell]:
     return cells
 
 
-def timing_cells(runs: pd.DataFrame) -> list[Cell]:
+def timing_cells(runs: pd.DataFrame, timings: pd.DataFrame | None = None) -> list[Cell]:
     """Per setting and device with CE (oracle or learned) and Retrace at H = 5: the ratio of
-    their median training times (wall minus compile, one program per seed group). A timing is
-    one measurement per program, not a distribution over seeds: no interval; supported when
-    Retrace is faster (ratio > 1), beside the paper's 'up to 15x'."""
+    their training times of one program. From the controlled timings (`vebench time`, whose
+    cells of one measurement saw one host load) where a setting and device has them, else from
+    the median full-run walls (wall minus compile), whose loads may differ; per CE model (the
+    note says which).
+    A timing is one measurement per program, not a distribution over seeds: no interval;
+    supported when Retrace is faster (ratio > 1), beside the paper's 'up to 15x'."""
     from vebench.report import timetable
 
-    table = timetable.measured(runs)
+    walls = timetable.measured(runs) if not runs.empty else pd.DataFrame()
+    timed = timetable.timed(timings) if timings is not None else pd.DataFrame()
+    timed_where = set()
     cells = []
-    if table.empty:
-        return cells
-    at5 = table[(table.horizon == 5) & (table.particles == 1)]
-    for (setting, agent, device), g in at5.groupby(["setting", "agent", "device"]):
-        retrace = g[g.expansion == "retrace"]
-        for _, ce in g[g.expansion == "critic"].iterrows():
+    for table, basis in ((timed, "timed by `vebench time`"), (walls, "full-run walls")):
+        if table.empty:
+            continue
+        at5 = table[(table.horizon == 5) & (table.particles == 1)]
+        for (setting, agent, device), g in at5.groupby(["setting", "agent", "device"]):
+            retrace = g[g.expansion == "retrace"]
             if retrace.empty:
                 continue
-            ratio = float(ce.seconds / retrace.seconds.iloc[0])
-            n = int(min(ce.programs, retrace.programs.iloc[0]))
-            est = stats.Estimate(ratio, float("nan"), float("nan"), n)
-            verdict = "supported" if ratio > 1 else "contradicted"
-            cells.append(
-                Cell(
-                    10,
-                    f"{setting}: {agent.upper()} CE {ce.model} vs Retrace H=5 on {device}",
-                    "time(CE) / time(Retrace)",
-                    est,
-                    verdict,
-                    DIAGNOSTIC_CLAIMS[10],
-                    note=f"{ratio:.1f}x (paper: up to {PAPER_SPEEDUP:.0f}x)",
-                )
-            )
+            for _, ce in g[g.expansion == "critic"].iterrows():
+                where = (setting, agent, device, ce.model)
+                if where in timed_where:
+                    continue
+                if table is timed:
+                    timed_where.add(where)
+                cells.append(_timing_cell(setting, agent, device, ce, retrace.iloc[0], basis))
     return cells
 
 
-def all_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
+def _timing_cell(setting, agent, device, ce, retrace, basis: str) -> Cell:
+    ratio = float(ce.seconds / retrace.seconds)
+    n = int(min(ce.programs, retrace.programs))
+    est = stats.Estimate(ratio, float("nan"), float("nan"), n)
+    return Cell(
+        10,
+        f"{setting}: {agent.upper()} CE {ce.model} vs Retrace H=5 on {device}",
+        "time(CE) / time(Retrace)",
+        est,
+        "supported" if ratio > 1 else "contradicted",
+        DIAGNOSTIC_CLAIMS[10],
+        note=f"{ratio:.1f}x, {basis} (paper: up to {PAPER_SPEEDUP:.0f}x)",
+    )
+
+
+def all_cells(
+    runs: pd.DataFrame, metrics: pd.DataFrame, timings: pd.DataFrame | None = None
+) -> list[Cell]:
     """Every cell of every claim, claims 1-6 for each score. runs: `data.per_run` rows;
-    metrics: tidy metric rows."""
+    metrics: tidy metric rows; timings: `vebench time` rows (`data.Results.timings`), which
+    claim 10 prefers to full-run walls."""
     cells: list[Cell] = []
     if not runs.empty:
         diverged = _diverged(runs)
@@ -597,7 +612,7 @@ def all_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
                 cells.append(cell)
         cells += target_cells(target_variance_frame(metrics, runs))
         cells += gradient_cells(runs, metrics)
-        cells += timing_cells(runs)
+        cells += timing_cells(runs, timings)
     return cells
 
 

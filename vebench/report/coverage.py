@@ -8,11 +8,12 @@ report reads the same on every machine; a suite that is not packaged is read fro
 when its row is complete or diverged (a diverged run is a result); failed runs are to run.
 
 `hours_done` is the sum of the recorded groups' training walls (`walls_of`). The hours still to
-run are estimated from those walls (`wall_estimates`):
-per method and setting (a group's label without its H), a straight line in H through the walls of
-its recorded groups, which is how a group's cost grows (`vebench time-table`). A method with
-fewer than two recorded horizons has no estimate, and the table counts its groups as
-unestimated rather than guess them from another method.
+run are, for a group measured by `vebench time`, its estimated training time there (the median
+over its measurements; `timed` counts these groups), and otherwise estimated from the recorded
+walls (`wall_estimates`): per method and setting (a group's spec without its H), a straight line
+in H through the walls of its recorded groups, which is how a group's cost grows (`vebench
+time-table`). A method with fewer than two recorded horizons has no line, and the table counts
+its unmeasured groups as unestimated rather than guess them from another method.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ COLUMNS = [
     "hours_done",
     "still_to_run",
     "est_hours",
+    "timed",
     "unestimated",
 ]
 RECORDED = ("complete", "diverged")
@@ -125,6 +127,22 @@ def wall_estimates(groups, walls: dict[str, float]) -> dict[RunSpec, tuple[float
     return lines
 
 
+def timed_seconds(timings: pd.DataFrame | None) -> dict[tuple[str, int], float]:
+    """(config_id, seeds per program) -> the median estimated training seconds of its
+    `vebench time` measurements."""
+    if timings is None or timings.empty:
+        return {}
+    seeds = timings.program_seeds.astype(str).str.count(",") + 1
+    medians = timings.assign(seeds=seeds).groupby(["config_id", "seeds"]).train_s.median()
+    return {(str(c), int(n)): float(v) for (c, n), v in medians.items()}
+
+
+def _timed(group, timed: dict[tuple[str, int], float]) -> float | None:
+    from vebench.timing import config_id
+
+    return timed.get((config_id(group.spec), len(group.seeds)))
+
+
 def _estimate(group, lines: dict[RunSpec, tuple[float, float]]) -> float | None:
     """Seconds the group would take by its method's line (never below zero), None without one."""
     key = method_key(group)
@@ -134,10 +152,10 @@ def _estimate(group, lines: dict[RunSpec, tuple[float, float]]) -> float | None:
     return max(intercept + slope * group.spec.horizon, 0.0)
 
 
-def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines) -> list[dict]:
+def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed) -> list[dict]:
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
     hours the recorded groups took (`walls_of`), the groups still to run and the hours they
-    would take (`wall_estimates`)."""
+    would take (`timed_seconds`, else `wall_estimates`)."""
     by_env: dict[str, list] = {}
     for group in scale.groups:
         by_env.setdefault(group.spec.env, []).append(group)
@@ -145,7 +163,11 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines) -
     for env, groups in by_env.items():
         done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
         to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
-        estimates = [_estimate(grp, lines) for grp in to_run]
+        measured = [_timed(grp, timed) for grp in to_run]
+        estimates = [
+            m if m is not None else _estimate(grp, lines)
+            for grp, m in zip(to_run, measured, strict=True)
+        ]
         took = [
             max(walls[r] for r in grp.run_ids())
             for grp in groups
@@ -164,6 +186,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines) -
                 "hours_done": round(sum(took) / 3600, 1),
                 "still_to_run": compact([grp.label.replace(f" on {env}", "") for grp in to_run]),
                 "est_hours": round(sum(known) / 3600, 1) if known or not to_run else float("nan"),
+                "timed": sum(m is not None for m in measured),
                 "unestimated": len(estimates) - len(known),
             }
         )
@@ -174,9 +197,12 @@ def _shares_runs(scale, recorded: set[str]) -> bool:
     return any(r in recorded for group in scale.groups for r in group.run_ids())
 
 
-def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
+def coverage(
+    runs: pd.DataFrame, timings: pd.DataFrame | None = None
+) -> tuple[pd.DataFrame, list[str]]:
     """runs: one row per run with run_id, status, suite, scale, suite_source, wall_s and
-    resumed_from_interval (as `data.load` gives them). Returns (table with `COLUMNS`, one row
+    resumed_from_interval (as `data.load` gives them); timings: `vebench time` rows
+    (`data.Results.timings`) for the estimates. Returns (table with `COLUMNS`, one row
     per suite, scale and environment of its plan; notes on suites whose plan cannot be read).
 
     Covered: every suite and scale named in the run rows, and every other packaged suite at a
@@ -210,8 +236,11 @@ def coverage(runs: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
                 plans.append((name, scale_name, scale))
     walls = walls_of(runs)
     lines = wall_estimates([g for _, _, scale in plans for g in scale.groups], walls)
+    timed = timed_seconds(timings)
     rows = [
-        row for name, sc, scale in plans for row in _rows(name, sc, scale, recorded, walls, lines)
+        row
+        for name, sc, scale in plans
+        for row in _rows(name, sc, scale, recorded, walls, lines, timed)
     ]
     frame = pd.DataFrame(rows, columns=COLUMNS)
     return frame.sort_values(["suite", "scale"], kind="stable", ignore_index=True), notes

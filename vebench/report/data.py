@@ -74,6 +74,9 @@ class Results:
     metrics: pd.DataFrame
     stores: tuple[Path, ...]
     damaged: tuple[str, ...] = ()  # one line per run left out because its files are damaged
+    # `vebench time` rows under the root (`timed_configurations`), labelled with the runs'
+    # settings; empty without any.
+    timings: pd.DataFrame = dataclasses.field(default_factory=pd.DataFrame)
 
     @property
     def empty(self) -> bool:
@@ -123,16 +126,21 @@ def _value(v) -> str:
     return str(v)
 
 
-def _setting_labels(runs: pd.DataFrame) -> pd.Series:
+def _setting_labels(runs: pd.DataFrame, like: pd.DataFrame | None = None) -> pd.Series:
     """Per run: the environment, and for runs not of the environment's most common setting
-    (most runs; the main grid, usually), the fields in which theirs differs from it."""
+    (most runs; the main grid, usually), the fields in which theirs differs from it. With
+    `like` (other runs), each environment's most common setting is taken from those where they
+    have the environment, so that rows of another kind get the labels of the runs."""
     fields = [f for f in SETTING_FIELDS if f in runs]
     labels = pd.Series(runs["env"].to_numpy(), index=runs.index, dtype=object)
     for env, group in runs.groupby("env"):
-        keys = group[fields].map(str).agg("|".join, axis=1)
+        pool = group
+        if like is not None and not like.empty and (like["env"] == env).any():
+            pool = like[like["env"] == env]
+        keys = pool[fields].map(str).agg("|".join, axis=1)
         counts = keys.value_counts()
         most_common = min(counts[counts == counts.max()].index)  # ties: the first by text
-        reference = group.loc[(keys == most_common).idxmax(), fields]
+        reference = pool.loc[(keys == most_common).idxmax(), fields]
         for idx in group.index:
             diff = [f for f in fields if str(group.at[idx, f]) != str(reference[f])]
             if diff:
@@ -162,6 +170,7 @@ def load(root: Path) -> Results:
             pd.DataFrame(columns=list(results.METRIC_COLUMNS)),
             tuple(stores),
             tuple(damaged),
+            timed_configurations(root, pd.DataFrame()),
         )
     runs_df = pd.concat(runs, ignore_index=True).drop_duplicates("run_id").reset_index(drop=True)
     for column, default in OPTIONAL_COLUMNS.items():
@@ -189,7 +198,29 @@ def load(root: Path) -> Results:
         ["run_id", "env_step", "metric"]
     )
     metrics_df = metrics_df[metrics_df.run_id.isin(runs_df.run_id)].reset_index(drop=True)
-    return Results(runs_df, metrics_df, tuple(stores), tuple(damaged))
+    timings = timed_configurations(root, runs_df)
+    return Results(runs_df, metrics_df, tuple(stores), tuple(damaged), timings)
+
+
+def timed_configurations(root: Path, runs: pd.DataFrame) -> pd.DataFrame:
+    """The `vebench time` rows under `root` (`vebench.timing.read_timings`), one per seed group
+    measured, with the spec's fields as the runs have them (from each row's spec) and the
+    `setting` and `method_label` the runs of that spec get; empty without any."""
+    from vebench import timing
+
+    rows = timing.read_timings(root)
+    if rows.empty or "spec_json" not in rows:
+        return pd.DataFrame()
+    import json
+
+    specs = pd.DataFrame([json.loads(text) for text in rows.spec_json], index=rows.index)
+    for field in ("hidden", "model_hidden"):  # as a run row writes them (`experiment.run_rows`)
+        specs[field] = [str(tuple(v)) for v in specs[field]]
+    kept = rows.drop(columns=[c for c in specs.columns if c in rows.columns])
+    frame = pd.concat([kept, specs], axis=1)
+    frame["setting"] = _setting_labels(frame, runs)
+    frame["method_label"] = frame.apply(method_label, axis=1)
+    return frame
 
 
 def metric_frame(res: Results, metric: str) -> pd.DataFrame:

@@ -127,6 +127,20 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
     )
 
 
+def timed(timings: pd.DataFrame) -> pd.DataFrame:
+    """`measured`'s long table from `vebench time` rows (`data.Results.timings`): a cell is the
+    median over a configuration's measurements of its estimated training time of one program
+    (`vebench.timing`: its parts timed in interleaved bursts, so every cell of one measurement
+    saw the same host load); `programs` counts the measurements."""
+    if timings.empty:
+        return pd.DataFrame(columns=["setting", "method", "horizon", "seconds", "ratio_h0"])
+    return measured(
+        timings.assign(
+            wall_s=timings.train_s, compile_s=0.0, started_at=timings.measured_at.astype(str)
+        )
+    )
+
+
 def with_paper(table: pd.DataFrame) -> pd.DataFrame:
     """`measured` rows plus paper_minutes and paper_ratio_h0 where the paper has the cell."""
     paper = paper_times()
@@ -161,6 +175,12 @@ NOTE = (
     "agent at H=0 in the same setting; host load: the range over the row's cells of the "
     "median 1-minute load average while they trained, of the host's cores (above them, the "
     "programs shared the CPU; blank: not recorded)"
+)
+TIMED_NOTE = (
+    "times: the estimated training time of one program, compilation excluded, from `vebench "
+    "time` (each part of every group timed in short interleaved bursts, so the cells of one "
+    "measurement saw the same host load; not trained); (xr): ratio to the plain agent at H=0 "
+    "in the same setting; host load: the median 1-minute load average during the measurement"
 )
 PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
 
@@ -203,13 +223,14 @@ def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def markdown(table: pd.DataFrame, compare_paper: bool) -> str:
-    """`wide` as a Markdown table, with a note on what the cells are."""
+def markdown(table: pd.DataFrame, compare_paper: bool, note: str = NOTE) -> str:
+    """`wide` as a Markdown table, with a note on what the cells are (`NOTE` for `measured`,
+    `TIMED_NOTE` for `timed`)."""
     if table.empty:
         return "no timed runs in the results"
     return (
         markdown_table(wide(table, compare_paper))
         + "\n"
-        + NOTE
+        + note
         + (PAPER_NOTE if compare_paper else "")
     )

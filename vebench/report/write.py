@@ -189,7 +189,7 @@ def build(res: data.Results, source: str) -> Report:
         reasons["model_schedule_ablation"],
     )
 
-    cells = claims.all_cells(per_run, res.metrics)
+    cells = claims.all_cells(per_run, res.metrics, res.timings)
     rep.tables["claims"] = (
         claims.table(cells),
         "the paper's conclusions, tested on these results, on the final return and on the mean "
@@ -213,8 +213,11 @@ def build(res: data.Results, source: str) -> Report:
     )
     times = timetable.with_paper(timetable.measured(per_run))
     rep.tables["time_table"] = (times, timetable.NOTE + timetable.PAPER_NOTE)
+    if not res.timings.empty:
+        timed = timetable.with_paper(timetable.timed(res.timings))
+        rep.tables["time_table_timed"] = (timed, timetable.TIMED_NOTE + timetable.PAPER_NOTE)
     rep.tables["provenance"] = (provenance_table(res.runs), "where every run comes from")
-    plan, notes = coverage.coverage(res.runs)
+    plan, notes = coverage.coverage(res.runs, res.timings)
     rep.missing.extend(notes)
     if not plan.empty:
         rep.tables["coverage"] = (
@@ -223,9 +226,11 @@ def build(res: data.Results, source: str) -> Report:
             "and runs recorded (complete or diverged) of the plan's, hours_done, the training "
             "hours of the recorded groups, the groups still to run "
             "(`vebench run SUITE --scale SCALE --out DIR` trains them), and est_hours, the "
-            "group hours they would take by a line in H through the walls of the same "
-            "method's recorded groups (on the devices and load these ran on), for all but "
-            "the `unestimated` groups of methods with fewer than two horizons recorded",
+            "group hours they would take: for the `timed` groups their estimated training "
+            "time measured by `vebench time` (time_table_timed), for the others a line in H "
+            "through the walls of the same method's recorded groups (on the devices and load "
+            "these ran on), for all but the `unestimated` groups (neither timed nor of a "
+            "method with two horizons recorded)",
         )
     failed = res.runs[res.runs.status == "failed"]
     for _, row in failed.iterrows():
@@ -234,6 +239,9 @@ def build(res: data.Results, source: str) -> Report:
             f"run {row.run_id} ({row.method_label} H={row.horizon} seed {row.seed}) failed: {first}"
         )
     return rep
+
+
+WIDE_TABLES = ("time_table", "time_table_timed")
 
 
 def _png(fig) -> bytes:
@@ -304,8 +312,8 @@ def write(rep: Report, out: Path) -> Path:
         write_table(df, out / f"{name}.csv")
         written.add(f"{name}.csv")
         shown = (
-            timetable.wide(df, compare_paper=True) if name == "time_table" and not df.empty else df
-        )  # the time table is shown as the paper's (H columns), kept long in CSV
+            timetable.wide(df, compare_paper=True) if name in WIDE_TABLES and not df.empty else df
+        )  # the time tables are shown as the paper's (H columns), kept long in CSV
         md.extend([f"## {name}", caption, "", markdown_table(shown), ""])
         body.append(
             f"<h2 id='{name}'>{name}</h2><p>{html.escape(caption)}</p><div class='table'>"
@@ -333,7 +341,7 @@ def write(rep: Report, out: Path) -> Path:
             f"<h2 id='{name}'>{name}</h2><p>{html.escape(caption)}</p>"
             f'<img alt="{name}" src="data:image/png;base64,{encoded}">'
         )
-    for name in ["summary", "time_table", "claims_cells", "provenance"]:
+    for name in ["summary", *WIDE_TABLES, "claims_cells", "provenance"]:
         if name in rep.tables:
             table_section(name)
     results.atomic_write(out / "report.md", "\n".join(md) + "\n")
