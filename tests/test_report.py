@@ -524,8 +524,17 @@ def test_controlled_timings_make_their_time_table_and_decide_claim_10(worlds, tm
     learned = cells[f"{env}: SAC CE learned vs Retrace H=5 on cpu:cpu"]
     assert learned.estimate.value == pytest.approx(330 / 105) and "full-run walls" in learned.note
     assert "timed by" not in cells[f"{env}: DDPG CE oracle vs Retrace H=5 on cpu:cpu"].note
+    # The check: each timed configuration beside its wall, plain SAC's H = 0 cell once.
+    check = timetable.timing_check(timetable.timed(timings), timetable.measured(data.per_run(res)))
+    assert check[["method", "horizon", "timed_s", "wall_s"]].values.tolist() == [
+        ["SAC", 0, 100.0, 80.0],
+        ["SAC-CE (oracle)", 5, 25.0, 330.0],
+        ["SAC-Retrace", 5, 50.0, 105.0],
+    ]
+    assert check.wall_over_timed.tolist() == pytest.approx([0.8, 13.2, 2.1])
     rep = write.build(dataclasses.replace(res, timings=timings), "store")
     assert "time_table_timed" in rep.tables and "vebench time" in rep.tables["time_table_timed"][1]
+    assert len(rep.tables["timing_check"][0]) == 3
 
 
 def test_time_table_says_how_loaded_the_host_was(tmp_path):

@@ -141,6 +141,43 @@ def timed(timings: pd.DataFrame) -> pd.DataFrame:
     )
 
 
+def timing_check(timed_table: pd.DataFrame, walls_table: pd.DataFrame) -> pd.DataFrame:
+    """Per configuration both timed (`timed`) and trained (`measured`): setting, method, horizon,
+    the timed estimate and the full-run wall (seconds of one program, compilation excluded),
+    their ratio wall / timed and each one's host load; the plain H = 0 cell once per setting,
+    agent and particles (`measured` repeats it in every method's row)."""
+    columns = ["setting", "method", "horizon", "timed_s", "wall_s", "wall_over_timed"]
+    columns += ["timed_host_load", "wall_host_load", "device"]
+    if timed_table.empty or walls_table.empty:
+        return pd.DataFrame(columns=columns)
+    keys = ["setting", "method", "horizon", "device"]
+    both = timed_table.merge(walls_table, on=keys, suffixes=("_timed", "_wall"))
+    both = both.drop_duplicates(["setting", "agent_timed", "particles_timed", "horizon", "method"])
+    h0 = both.horizon == 0
+    plain = both[h0].drop_duplicates(["setting", "agent_timed", "particles_timed"])
+    plain = plain.assign(
+        method=[
+            _row_name(a, "none", "none", p)
+            for a, p in zip(plain.agent_timed, plain.particles_timed, strict=True)
+        ]
+    )
+    both = pd.concat([plain, both[~h0]])
+    return both.assign(
+        timed_s=both.seconds_timed,
+        wall_s=both.seconds_wall,
+        wall_over_timed=both.seconds_wall / both.seconds_timed,
+        timed_host_load=both.host_load_timed,
+        wall_host_load=both.host_load_wall,
+    )[columns].sort_values(["setting", "method", "horizon"], ignore_index=True)
+
+
+CHECK_NOTE = (
+    "every configuration both timed by `vebench time` and trained: the timed estimate beside "
+    "the full-run wall (seconds of one program, compilation excluded), wall / timed, and the "
+    "host's load during each (the walls of runs from before the load was recorded: blank)"
+)
+
+
 def with_paper(table: pd.DataFrame) -> pd.DataFrame:
     """`measured` rows plus paper_minutes and paper_ratio_h0 where the paper has the cell."""
     paper = paper_times()

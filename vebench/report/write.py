@@ -214,8 +214,14 @@ def build(res: data.Results, source: str) -> Report:
     times = timetable.with_paper(timetable.measured(per_run))
     rep.tables["time_table"] = (times, timetable.NOTE + timetable.PAPER_NOTE)
     if not res.timings.empty:
-        timed = timetable.with_paper(timetable.timed(res.timings))
-        rep.tables["time_table_timed"] = (timed, timetable.TIMED_NOTE + timetable.PAPER_NOTE)
+        timed = timetable.timed(res.timings)
+        rep.tables["time_table_timed"] = (
+            timetable.with_paper(timed),
+            timetable.TIMED_NOTE + timetable.PAPER_NOTE,
+        )
+        check = timetable.timing_check(timed, timetable.measured(per_run))
+        if not check.empty:
+            rep.tables["timing_check"] = (check, timetable.CHECK_NOTE)
     rep.tables["provenance"] = (provenance_table(res.runs), "where every run comes from")
     plan, notes = coverage.coverage(res.runs, res.timings)
     rep.missing.extend(notes)
@@ -341,7 +347,7 @@ def write(rep: Report, out: Path) -> Path:
             f"<h2 id='{name}'>{name}</h2><p>{html.escape(caption)}</p>"
             f'<img alt="{name}" src="data:image/png;base64,{encoded}">'
         )
-    for name in ["summary", *WIDE_TABLES, "claims_cells", "provenance"]:
+    for name in ["summary", *WIDE_TABLES, "timing_check", "claims_cells", "provenance"]:
         if name in rep.tables:
             table_section(name)
     results.atomic_write(out / "report.md", "\n".join(md) + "\n")
