@@ -43,6 +43,9 @@ def test_workload_counts_the_runs_parts_by_hand():
     assert timing.workload(_spec(expansion="retrace", model="none")) == timing.Workload(
         344, 0, 2, 0
     )
+    # At H = 0 the learned model is not fitted (`RunPrograms.fits_model`): AE with P = 2.
+    ae0 = _spec(expansion="actor", horizon=0, particles=2)
+    assert timing.workload(ae0) == timing.Workload(344, 0, 2, 0)
     tv = _spec(expansion="none", model="none", horizon=0, tv_horizons=(0, 1))
     assert timing.workload(tv) == timing.Workload(344, 0, 2, 2)
 

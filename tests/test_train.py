@@ -261,3 +261,21 @@ def test_a_run_resumed_from_its_checkpoint_equals_an_uninterrupted_run(tmp_path)
     other = TrainCheckpoint(tmp_path / "ckpt", 0, "group-b")
     assert other.restore(jax.eval_shape(lambda: full.final_state)) is None
     assert not (tmp_path / "ckpt").exists()  # another computation's state is deleted
+
+
+def test_at_h0_the_learned_model_is_not_fitted_and_the_agent_is_unchanged():
+    """AE with 2 particles at H = 0 never rolls its model: the run fits none (no minibatches,
+    the model's parameters as initialised, no model error), and its agent's numbers equal
+    those of the same run made to fit the model, bit for bit (the key advances as a fit's)."""
+    spec = RunSpec(**{**TINY, "expansion": "actor", "model": "learned", "particles": 2})
+    lean, fitting = make_train(spec), make_train(spec)
+    assert not lean.programs.fits_model
+    fitting.programs.fits_model = True
+    a, b = lean.train([0]), fitting.train([0])
+    assert a.metrics["model_minibatches"][-1, 0] == 0 and b.metrics["model_minibatches"][-1, 0] > 0
+    assert np.isnan(a.metrics["model_error"]).all() and np.isfinite(b.metrics["model_error"]).all()
+    init = lean.programs.init(jax.random.PRNGKey(0)).model
+    same = jax.tree.map(lambda x, y: bool((x[0] == y).all()), a.final_state.model, init)
+    assert all(jax.tree.leaves(same))
+    for name in ("eval_return", "critic_loss", "actor_loss", "alpha"):
+        np.testing.assert_array_equal(a.metrics[name], b.metrics[name], err_msg=name)

@@ -20,8 +20,9 @@ if TYPE_CHECKING:
 
 
 def model_error(p: RunPrograms, state: TrainState) -> jax.Array:
-    """Held-out one-step MSE of the learned model's mean next observation (NaN without one)."""
-    if p.ensemble is None:
+    """Held-out one-step MSE of the learned model's mean next observation (NaN without one, or
+    without a fitted one: `RunPrograms.fits_model`)."""
+    if p.ensemble is None or not p.fits_model:
         return jnp.full((), jnp.nan)
     b = rb.sample_split(state.replay, jax.random.fold_in(state.key, 7), (1024,), holdout=True)
     return p.ensemble.one_step_error(state.model, b.obs, b.action, b.next_obs)

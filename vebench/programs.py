@@ -91,6 +91,10 @@ class RunPrograms:
             model = LearnedDynamics(env, self.ensemble)
         elif spec.model == "oracle":
             model = OracleDynamics(env)
+        # At H = 0 the agent never rolls its model (AE with P > 1 stays AE there, see
+        # `spec.plain_at_h0`), so a learned model is not fitted: `fit_model` only advances the
+        # key as a fit would, and the agent's numbers are those of a run that fits it.
+        self.fits_model = self.ensemble is not None and spec.horizon > 0
         config = AgentConfig(
             agent=spec.agent,
             expansion=spec.expansion,
@@ -184,6 +188,8 @@ class RunPrograms:
             return state
         spec = self.spec
         key, sub = jax.random.split(state.key)
+        if not self.fits_model:
+            return state.replace(key=key)
 
         def one(i, model):
             b = rb.sample_split(

@@ -69,7 +69,7 @@ def workload(spec: RunSpec) -> Workload:
     spec = spec.resolve()
     budget = spec.budget()
     minibatches = 0
-    if spec.model == "learned":
+    if spec.model == "learned" and spec.horizon > 0:  # `RunPrograms.fits_model`
         schedule = MODEL_SCHEDULES[spec.model_schedule]
         pretrain = schedule.pretrain_minibatches(
             budget.prefill_iters * spec.num_envs, spec.model_batch_size
