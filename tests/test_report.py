@@ -789,6 +789,23 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     assert (row["timed"], row["unestimated"]) == (1, 0)
 
 
+def test_training_seconds_of_a_resumed_run_sum_its_phases_over_its_programs():
+    """Unresumed: wall 100 minus compile 20. Resumed from interval 3: its wall (30) and compile
+    (10) are its last program's; its phases over both programs are 0 + 350 + 40 + 5."""
+    runs = pd.DataFrame(
+        {
+            "wall_s": [100.0, 30.0],
+            "compile_s": [20.0, 10.0],
+            "resumed_from_interval": [0, 3],
+            "prefill_s": [1.0, 0.0],
+            "train_s": [70.0, 350.0],
+            "evaluate_s": [5.0, 40.0],
+            "target_variance_s": [np.nan, 5.0],
+        }
+    )
+    assert data.training_seconds(runs).tolist() == [80.0, 395.0]
+
+
 def test_coverage_merges_labels_that_differ_only_in_h():
     from vebench.report.coverage import compact
 

@@ -26,6 +26,7 @@ import numpy as np
 import pandas as pd
 
 from vebench import suite as suites
+from vebench.report.data import training_seconds
 from vebench.spec import RunSpec
 
 COLUMNS = [
@@ -78,22 +79,13 @@ def compact(labels: list[str]) -> str:
     return "; ".join(k.format(",".join(hs)) if hs else k for k, hs in merged.items())
 
 
-# A run's phases, each summed over the programs that trained it (a resumed run's restored from
-# its checkpoint); the split phases of `profile_phases` are parts of train_s and not listed.
-PHASES = ("prefill_s", "train_s", "evaluate_s", "target_variance_s")
-
-
 def walls_of(runs: pd.DataFrame) -> dict[str, float]:
     """run_id -> the seconds its group's training took, for the recorded runs: the program's
     wall, or for a run resumed from a checkpoint (whose wall is its last program's) its last
-    compile plus its phases summed over the programs (the time after the last checkpoint
-    before a stop is lost, so a little short)."""
+    compile plus its phases summed over the programs (`data.training_seconds`)."""
     ok = runs[runs.status.isin(RECORDED)]
-    phases = sum(
-        (ok[p].astype(float).fillna(0.0) if p in ok else 0.0 for p in PHASES),
-        start=ok.compile_s.astype(float).fillna(0.0),
-    )
     resumed = ok.resumed_from_interval.fillna(0) > 0
+    phases = training_seconds(ok) + ok.compile_s.astype(float).fillna(0.0)
     seconds = ok.wall_s.astype(float).where(~resumed, phases)
     return dict(zip(ok.run_id.astype(str), seconds, strict=True))
 

@@ -44,6 +44,9 @@ OPTIONAL_COLUMNS = {
     "resumed_from_interval": 0,  # runs from before mid-run checkpoints were never resumed
     "host_cores": np.nan,
 }
+# A run's phases, each summed over the programs that trained it (a resumed run's restored from
+# its checkpoint); the split phases of `profile_phases` are parts of train_s and not listed.
+PHASES = ("prefill_s", "train_s", "evaluate_s", "target_variance_s")
 # The figure rows of the paper, in its order: (expansion, model, label).
 METHOD_ROWS = (
     ("critic", "oracle", "CE oracle"),
@@ -258,6 +261,17 @@ def scores(steps: np.ndarray, returns: np.ndarray, budget_end: float | None) -> 
     return {"final": float(returns[-1]), "auc": area_under_curve(steps, returns)}
 
 
+def training_seconds(runs: pd.DataFrame) -> pd.Series:
+    """Per run row: the seconds its program trained, compilation excluded: wall minus compile,
+    or for a run resumed from a checkpoint (whose wall and compile are its last program's) its
+    phases summed over all its programs (the time after the last checkpoint before a stop is
+    lost, so a little short)."""
+    wall = runs.wall_s.astype(float) - runs.compile_s.astype(float).fillna(0.0)
+    phases = sum((runs[p].astype(float).fillna(0.0) for p in PHASES if p in runs), start=0.0)
+    resumed = runs.resumed_from_interval.fillna(0).astype(float) > 0
+    return wall.where(~resumed, phases)
+
+
 def per_run(res: Results) -> pd.DataFrame:
     """One row per run that has evaluations: identity, status, final return (the last
     evaluation) and AUC (the mean evaluation return over training, `area_under_curve`); a
@@ -296,9 +310,11 @@ def per_run(res: Results) -> pd.DataFrame:
         "started_at",
         "host_cores",
     ]
+    runs = res.runs.assign(training_s=training_seconds(res.runs))
     load = res.metrics[res.metrics.metric == "host_load"].groupby("run_id").value.mean()
     load = load.rename("host_load")
-    return summary.merge(res.runs[keys], on="run_id").merge(load, on="run_id", how="left")
+    keys.append("training_s")
+    return summary.merge(runs[keys], on="run_id").merge(load, on="run_id", how="left")
 
 
 def target_variance_frame(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:

@@ -3,8 +3,11 @@ each cell's ratio to H = 0, and optionally the paper's A100 figures beside it.
 
 A cell is the median, over the programs that trained the configuration, of the program's wall
 time minus its compile time (compilation depends on the state of the compilation cache, not on
-the method). Seeds of a group train as one vmapped program, so a cell is the time of one program
-of `seeds_per_program` seeds; the paper's figures are per training run. Beside each cell,
+the method); for a run resumed from a checkpoint, whose wall is its last program's, its phases
+summed over all its programs (`data.training_seconds`). Seeds of a group train as one vmapped
+program, so a cell is the time of one program of `seeds_per_program` seeds; the paper's figures
+are per training run. `timed` makes the same table from `vebench time`'s estimates (the parts of
+every group timed in interleaved bursts, so one measurement's cells saw one load). Beside each cell,
 `host_load`: the median over its programs of the host's 1-minute load average during training
 (`vebench.train.host_load`), and `host_cores`: a load above the cores means the program shared
 them, and its time is not the method's alone (NaN for runs from before the load was recorded).
@@ -68,8 +71,14 @@ def _row_name(agent: str, expansion: str, model: str, particles: int) -> str:
 def measured(summary: pd.DataFrame) -> pd.DataFrame:
     """Long table: setting, env, method, agent, expansion, model, particles, horizon, seconds,
     ratio_h0, programs, seeds_per_program, device, host_load, host_cores. summary: `data.per_run`
-    rows (runs with evaluations; failed runs have none and are not timed)."""
-    s = summary.assign(train_s=summary.wall_s - summary.compile_s.fillna(0.0))
+    rows (runs with evaluations; failed runs have none and are not timed), whose program
+    seconds are `training_s` (`data.training_seconds`: a resumed run's phases over all its
+    programs), or rows without it (`timed`'s), whose seconds are wall minus compile."""
+    s = summary.assign(
+        train_s=summary.training_s
+        if "training_s" in summary
+        else summary.wall_s - summary.compile_s.fillna(0.0)
+    )
     for column in ("host_load", "host_cores"):
         if column not in s:
             s[column] = np.nan
@@ -208,7 +217,8 @@ def with_paper(table: pd.DataFrame) -> pd.DataFrame:
 
 
 NOTE = (
-    "times: training wall time per program, compilation excluded; (xr): ratio to the plain "
+    "times: training wall time per program, compilation excluded (a run resumed from a "
+    "checkpoint: its phases over all its programs); (xr): ratio to the plain "
     "agent at H=0 in the same setting; host load: the range over the row's cells of the "
     "median 1-minute load average while they trained, of the host's cores (above them, the "
     "programs shared the CPU; blank: not recorded)"
