@@ -5,26 +5,16 @@ import dataclasses
 
 import pandas as pd
 import pytest
+from test_train import TINY
 from typer.testing import CliRunner
 
 from vebench import timing
 from vebench.cli import app
 from vebench.spec import RunSpec
 
-# The tiny suite's spec with CE on the learned model: point mass, 600 steps, one environment,
-# 256 prefill steps, 2 evaluations, model minibatches of 256.
-TINY_CE_LEARNED = dict(
-    env="point_mass",
-    steps=600,
-    min_replay=256,
-    batch_size=32,
-    evals=2,
-    eval_episodes=4,
-    hidden=(32, 32),
-    expansion="critic",
-    model="learned",
-    horizon=2,
-)
+# The point mass of the training tests, with CE on the learned model: 600 steps, one
+# environment, 256 prefill steps, 2 evaluations, model minibatches of 256.
+TINY_CE_LEARNED = {**TINY, "expansion": "critic", "model": "learned", "horizon": 2}
 
 
 def _spec(**changes):

@@ -229,6 +229,26 @@ def list_cli(
             )
 
 
+def chosen_plan(suite: str, scale: str, only: list[str] | None, seeds: str | None):
+    """(suite, scale) as `run` and `time` select them: the suite's scale, its `--only` groups,
+    `--seeds` in place of the scale's; bad input exits 2 naming the option."""
+    from vebench import suite as suites
+
+    try:
+        loaded = suites.load(suite)
+        chosen = loaded.scale(scale)
+        if only:
+            chosen = chosen.only(suites.parse_only(only))
+    except suites.SuiteError as exc:
+        fail(str(exc))
+    if seeds is not None:
+        try:
+            chosen = chosen.with_seeds(tuple(parse_seeds(seeds)))
+        except SpecError as exc:
+            fail(f"--seeds: {exc}")
+    return loaded, chosen
+
+
 @app.command("run")
 def run_cli(
     suite: Annotated[str, typer.Argument(help="a suite name (see `vebench list`) or a .toml path")],
@@ -297,20 +317,8 @@ def run_cli(
     Exit status: 0 if no run failed, 1 if any failed, 2 for bad input (nothing written).
     """
     from vebench import runner
-    from vebench import suite as suites
 
-    try:
-        loaded = suites.load(suite)
-        chosen = loaded.scale(scale)
-        if only:
-            chosen = chosen.only(suites.parse_only(only))
-    except suites.SuiteError as exc:
-        fail(str(exc))
-    if seeds is not None:
-        try:
-            chosen = chosen.with_seeds(tuple(parse_seeds(seeds)))
-        except SpecError as exc:
-            fail(f"--seeds: {exc}")
+    loaded, chosen = chosen_plan(suite, scale, only, seeds)
     if jobs is not None and not 1 <= jobs <= runner.MAX_JOBS:
         fail(f"bad --jobs {jobs}; allowed: an integer from 1 to {runner.MAX_JOBS}")
     check_slurm_options(executor, locals())
@@ -607,20 +615,7 @@ def time_cli(
 
     Exit status: 0, or 2 for bad input (nothing written).
     """
-    from vebench import suite as suites
-
-    try:
-        loaded = suites.load(suite)
-        chosen = loaded.scale(scale)
-        if only:
-            chosen = chosen.only(suites.parse_only(only))
-    except suites.SuiteError as exc:
-        fail(str(exc))
-    if seeds is not None:
-        try:
-            chosen = chosen.with_seeds(tuple(parse_seeds(seeds)))
-        except SpecError as exc:
-            fail(f"--seeds: {exc}")
+    loaded, chosen = chosen_plan(suite, scale, only, seeds)
     if not 1 <= rounds <= 100:
         fail(f"bad --rounds {rounds}; allowed: an integer from 1 to 100")
     if not 0.05 <= burst <= 600:
