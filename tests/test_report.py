@@ -472,8 +472,8 @@ def test_time_table_shows_the_measured_times_and_ratios(worlds):
     assert timetable.human(42) == "42s" and timetable.human(3 * 3600 + 20 * 60) == "3h20m"
 
 
-def write_timings(root, seconds: dict, host_load: float = 3.0) -> None:
-    """A `vebench time` file under `root`: one row per spec with its estimated seconds."""
+def write_timings(root, seconds: dict, host_load: float = 3.0, name: str = "t") -> None:
+    """A `vebench time` file `name` under `root`: one row per spec with its estimated seconds."""
     rows = []
     for spec, train_s in seconds.items():
         spec = spec.resolve()
@@ -490,8 +490,8 @@ def write_timings(root, seconds: dict, host_load: float = 3.0) -> None:
                 **PROV,
             }
         )
-    (root / "timings").mkdir(parents=True)
-    pd.DataFrame(rows).to_csv(root / "timings" / "t.csv", index=False)
+    (root / "timings").mkdir(parents=True, exist_ok=True)
+    pd.DataFrame(rows).to_csv(root / "timings" / f"{name}.csv", index=False)
 
 
 def test_controlled_timings_make_their_time_table_and_decide_claim_10(worlds, tmp_path):
@@ -535,6 +535,24 @@ def test_controlled_timings_make_their_time_table_and_decide_claim_10(worlds, tm
     rep = write.build(dataclasses.replace(res, timings=timings), "store")
     assert "time_table_timed" in rep.tables and "vebench time" in rep.tables["time_table_timed"][1]
     assert len(rep.tables["timing_check"][0]) == 3
+
+
+def test_timed_ratios_are_taken_within_a_measurement(worlds, tmp_path):
+    """Measurement a: SAC 100 s, CE oracle H=5 25 s, Retrace H=5 50 s; measurement b, on a
+    busier host: SAC 200 s, CE oracle 100 s, no Retrace. CE oracle's cell: seconds the median
+    62.5, ratio to H = 0 the median of 0.25 and 0.5 (not 62.5 / 150); claim 10 from a alone."""
+    env = "inverted_pendulum"
+    sac, ce5 = RunSpec(env=env), RunSpec(env=env, expansion="critic", model="oracle", horizon=5)
+    retrace5 = RunSpec(env=env, expansion="retrace", horizon=5)
+    write_timings(tmp_path, {sac: 100.0, ce5: 25.0, retrace5: 50.0}, name="a")
+    write_timings(tmp_path, {sac: 200.0, ce5: 100.0}, host_load=6.0, name="b")
+    timings = data.timed_configurations(tmp_path, worlds["holds"].runs)
+    cell = timetable.timed(timings).set_index(["method", "horizon"]).loc[("SAC-CE (oracle)", 5)]
+    assert (cell.seconds, cell.ratio_h0, cell.programs) == (62.5, 0.375, 2)
+    assert cell.host_load == 4.5
+    cells = {c.where: c for c in claims.timing_cells(pd.DataFrame(), timings)}
+    (oracle,) = cells.values()
+    assert oracle.estimate.value == 0.5 and oracle.estimate.n == 1
 
 
 def test_time_table_says_how_loaded_the_host_was(tmp_path):

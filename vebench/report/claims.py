@@ -556,34 +556,42 @@ def timing_cells(runs: pd.DataFrame, timings: pd.DataFrame | None = None) -> lis
     from vebench.report import timetable
 
     walls = timetable.measured(runs) if not runs.empty else pd.DataFrame()
-    timed = timetable.timed(timings) if timings is not None else pd.DataFrame()
-    timed_where = set()
-    cells = []
-    for table, basis in ((timed, "timed by `vebench time`"), (walls, "full-run walls")):
+    has_timings = timings is not None and not timings.empty
+    timed = timetable.timed_by_measurement(timings) if has_timings else pd.DataFrame()
+    # (setting, agent, device, CE model) -> (basis, [(CE / Retrace, programs), ...])
+    chosen: dict[tuple, tuple[str, list[tuple[float, int]]]] = {}
+    for table, basis in ((timed, "timed"), (walls, "walls")):
         if table.empty:
             continue
         at5 = table[(table.horizon == 5) & (table.particles == 1)]
-        for (setting, agent, device), g in at5.groupby(["setting", "agent", "device"]):
+        # A timed ratio is taken within one measurement (one host load), then the median over
+        # the measurements; the walls' cells are medians over programs already.
+        by = ["setting", "agent", "device"] + (["measurement"] if basis == "timed" else [])
+        found = {}
+        for key, g in at5.groupby(by):
             retrace = g[g.expansion == "retrace"]
-            if retrace.empty:
-                continue
             for _, ce in g[g.expansion == "critic"].iterrows():
-                where = (setting, agent, device, ce.model)
-                if where in timed_where:
+                if retrace.empty:
                     continue
-                if table is timed:
-                    timed_where.add(where)
-                cells.append(_timing_cell(setting, agent, device, ce, retrace.iloc[0], basis))
-    return cells
+                where = (*key[:3], ce.model)
+                ratio = float(ce.seconds / retrace.seconds.iloc[0])
+                found.setdefault(where, []).append(
+                    (ratio, int(min(ce.programs, retrace.programs.iloc[0])))
+                )
+        for where, values in found.items():
+            chosen.setdefault(where, (basis, values))  # timed before walls
+    return [_timing_cell(*where, values, basis) for where, (basis, values) in chosen.items()]
 
 
-def _timing_cell(setting, agent, device, ce, retrace, basis: str) -> Cell:
-    ratio = float(ce.seconds / retrace.seconds)
-    n = int(min(ce.programs, retrace.programs))
+def _timing_cell(setting, agent, device, model, values, basis: str) -> Cell:
+    """values: (ratio, programs) per measurement (timed) or the one walls' cell."""
+    ratio = float(np.median([r for r, _ in values]))
+    n = len(values) if basis == "timed" else values[0][1]
+    basis = "timed by `vebench time`" if basis == "timed" else "full-run walls"
     est = stats.Estimate(ratio, float("nan"), float("nan"), n)
     return Cell(
         10,
-        f"{setting}: {agent.upper()} CE {ce.model} vs Retrace H=5 on {device}",
+        f"{setting}: {agent.upper()} CE {model} vs Retrace H=5 on {device}",
         "time(CE) / time(Retrace)",
         est,
         "supported" if ratio > 1 else "contradicted",

@@ -136,17 +136,47 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
     )
 
 
+def timed_by_measurement(timings: pd.DataFrame) -> pd.DataFrame:
+    """`measured`'s long table per `vebench time` measurement (one timings file; column
+    `measurement`): each ratio to H = 0 within its measurement, whose cells saw one host load
+    (NaN where the measurement did not time the plain agent)."""
+    tables = []
+    for path, rows in timings.groupby("timings_file", sort=True):
+        table = measured(
+            rows.assign(wall_s=rows.train_s, compile_s=0.0, started_at=rows.measured_at.astype(str))
+        )
+        tables.append(table.assign(measurement=str(path)))
+    return pd.concat(tables, ignore_index=True)
+
+
 def timed(timings: pd.DataFrame) -> pd.DataFrame:
     """`measured`'s long table from `vebench time` rows (`data.Results.timings`): a cell is the
-    median over a configuration's measurements of its estimated training time of one program
-    (`vebench.timing`: its parts timed in interleaved bursts, so every cell of one measurement
-    saw the same host load); `programs` counts the measurements."""
+    median over the measurements that timed the configuration of its estimated training time
+    of one program (`vebench.timing`), and of its ratio to H = 0 within each measurement (a
+    measurement's parts are timed in interleaved bursts, so its cells saw one host load; two
+    measurements may not have); `programs` counts the measurements."""
     if timings.empty:
         return pd.DataFrame(columns=["setting", "method", "horizon", "seconds", "ratio_h0"])
-    return measured(
-        timings.assign(
-            wall_s=timings.train_s, compile_s=0.0, started_at=timings.measured_at.astype(str)
+    each = timed_by_measurement(timings)
+    keys = ["setting", "env", "agent", "expansion", "model", "particles", "horizon", "method"]
+    table = (
+        each.groupby(keys, sort=False)
+        .agg(
+            seconds=("seconds", "median"),
+            ratio_h0=("ratio_h0", "median"),
+            programs=("measurement", "nunique"),
+            seeds_per_program=("seeds_per_program", "median"),
+            device=("device", lambda d: ",".join(sorted(set(",".join(d).split(","))))),
+            host_load=("host_load", "median"),
+            host_cores=("host_cores", "max"),
         )
+        .reset_index()
+    )
+    rank = {s: i for i, s in enumerate(in_paper_order(table.setting.unique()))}
+    return table.sort_values(
+        ["setting", "method", "horizon"],
+        key=lambda col: col.map(rank) if col.name == "setting" else col,
+        ignore_index=True,
     )
 
 
