@@ -530,8 +530,10 @@ def report_cli(
             if row.cells == "0":
                 typer.echo(f"{head}: {row.reason}")
             else:
+                # A timing's n counts measurements (or programs), not seeds.
+                unit = "timings" if row.score == "training time" else "seeds"
                 typer.echo(
-                    f"{head}, n = {row.n} seeds ({row.cells}; {row.diverged} diverged runs): "
+                    f"{head}, n = {row.n} {unit} ({row.cells}; {row.diverged} diverged runs): "
                     f"{row.reason}"
                 )
     if readme is not None:
