@@ -546,7 +546,11 @@ def test_timed_ratios_are_taken_within_a_measurement(worlds, tmp_path):
     retrace5 = RunSpec(env=env, expansion="retrace", horizon=5)
     write_timings(tmp_path, {sac: 100.0, ce5: 25.0, retrace5: 50.0}, name="a")
     write_timings(tmp_path, {sac: 200.0, ce5: 100.0}, host_load=6.0, name="b")
+    # Rows without a readable spec (a damaged or foreign file) are left out, not fatal.
+    (tmp_path / "timings" / "c.csv").write_text("spec_json,train_s\nnot json,3\n,4\n")
+    (tmp_path / "timings" / "d.csv").write_text("label,train_s\nsac,5\n")
     timings = data.timed_configurations(tmp_path, worlds["holds"].runs)
+    assert len(timings) == 5
     cell = timetable.timed(timings).set_index(["method", "horizon"]).loc[("SAC-CE (oracle)", 5)]
     assert (cell.seconds, cell.ratio_h0, cell.programs) == (62.5, 0.375, 2)
     assert cell.host_load == 4.5

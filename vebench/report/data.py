@@ -212,11 +212,24 @@ def timed_configurations(root: Path, runs: pd.DataFrame) -> pd.DataFrame:
     from vebench import timing
 
     rows = timing.read_timings(root)
+    if "spec_json" in rows:  # a file without specs cannot be labelled: left out
+        rows = rows[rows.spec_json.notna()]
     if rows.empty or "spec_json" not in rows:
         return pd.DataFrame()
     import json
 
-    specs = pd.DataFrame([json.loads(text) for text in rows.spec_json], index=rows.index)
+    def spec_of(text) -> dict | None:
+        try:
+            spec = json.loads(text)
+        except (TypeError, ValueError):
+            return None
+        return spec if isinstance(spec, dict) else None
+
+    parsed = rows.spec_json.map(spec_of)
+    rows, parsed = rows[parsed.notna()], parsed[parsed.notna()]
+    if rows.empty:
+        return pd.DataFrame()
+    specs = pd.DataFrame(list(parsed), index=rows.index)
     for field in ("hidden", "model_hidden"):  # as a run row writes them (`experiment.run_rows`)
         specs[field] = [str(tuple(v)) for v in specs[field]]
     kept = rows.drop(columns=[c for c in specs.columns if c in rows.columns])
