@@ -978,3 +978,21 @@ def test_the_report_page_renders_in_a_real_browser(worlds, tmp_path):
     assert check["page_width"] <= check["window_width"]
     headings = re.findall(r"<h2 id=['\"]([^'\"]+)", done.stdout)
     assert headings[0] == "claims"
+
+
+def test_the_wide_time_table_keeps_the_paper_order_of_environments():
+    long = pd.DataFrame(
+        {
+            "setting": ["inverted_pendulum", "cartpole_swingup"],
+            "method": ["SAC", "SAC"],
+            "horizon": [0, 0],
+            "seconds": [60.0, 600.0],
+            "ratio_h0": [1.0, 1.0],
+            "device": ["cpu:cpu"] * 2,
+            "seeds_per_program": [3, 3],
+            "host_load": [np.nan] * 2,
+            "host_cores": [np.nan] * 2,
+        }
+    )
+    wide = timetable.wide(long, compare_paper=False)
+    assert list(wide.setting) == ["inverted_pendulum", "cartpole_swingup"]

@@ -274,10 +274,11 @@ def _load_range(cells: pd.DataFrame) -> str:
 
 def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
     """The table as the paper shows it: one row per (setting, method), one column per H with
-    'time (xratio)' (and ' / paper time (xratio)'), then the device and seeds per program."""
+    'time (xratio)' (and ' / paper time (xratio)'), then the device and seeds per program; rows
+    in the long table's order (settings in the paper's order of environments)."""
     horizons = sorted(table.horizon.unique())
     rows = []
-    for (setting, method), g in table.groupby(["setting", "method"], sort=True):
+    for (setting, method), g in table.groupby(["setting", "method"], sort=False):
         row = {"setting": setting, "method": method}
         for h in horizons:
             c = g[g.horizon == h]
