@@ -34,7 +34,7 @@ from pathlib import Path
 
 from vebench import results
 from vebench.group import CHECKPOINT_EVERY, DONE, Outcome, train_group
-from vebench.suite import Scale, SeedGroup
+from vebench.suite import Scale, SeedGroup, format_seeds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,13 +92,6 @@ def plan(scale: Scale, out: Path, store: results.StoreContents | None = None) ->
     return plans
 
 
-def _seeds(seeds) -> str:
-    seeds = list(seeds)
-    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
-        return f"{seeds[0]}-{seeds[-1]}"
-    return ",".join(map(str, seeds)) or "-"
-
-
 def format_plan(scale: Scale, plans: list[GroupPlan], out: Path) -> str:
     """The plan as text: one line per group, then the totals."""
     width = len(str(len(plans)))
@@ -107,15 +100,16 @@ def format_plan(scale: Scale, plans: list[GroupPlan], out: Path) -> str:
         f"{scale.runs} runs, into {out}"
     ]
     for i, p in enumerate(plans, 1):
-        state = "done" if not p.todo else f"train seeds {_seeds(p.todo)}"
+        state = "done" if not p.todo else f"train seeds {format_seeds(p.todo)}"
         if p.todo and p.done:
-            state += f" (done {_seeds(p.done)}; the group is trained in full)"
+            state += f" (done {format_seeds(p.done)}; the group is trained in full)"
         if p.failed_before:
-            state += f" (failed before: {_seeds(p.failed_before)})"
+            state += f" (failed before: {format_seeds(p.failed_before)})"
         if p.damaged:
-            state += f" (damaged: {_seeds(p.damaged)}; retrained)"
+            state += f" (damaged: {format_seeds(p.damaged)}; retrained)"
         lines.append(
-            f"  [{i:>{width}}/{len(plans)}] {p.group.label}, seeds {_seeds(p.group.seeds)}: {state}"
+            f"  [{i:>{width}}/{len(plans)}] {p.group.label}, "
+            f"seeds {format_seeds(p.group.seeds)}: {state}"
         )
     todo = sum(len(p.todo) for p in plans)
     lines.append(f"{scale.runs - todo} of {scale.runs} runs done, {todo} to train")
@@ -244,7 +238,7 @@ def run_scale(
         eta = _duration(elapsed / finished * (total - finished)) if finished else "-"
         echo(
             f"[runs {finished}/{total}] group {i}/{len(plans)}: {p.group.label}, seeds "
-            f"{_seeds(p.todo)} | elapsed {_duration(elapsed)} | ETA {eta}"
+            f"{format_seeds(p.todo)} | elapsed {_duration(elapsed)} | ETA {eta}"
         )
 
     def recorded(i: int, p: GroupPlan, outcome: Outcome) -> None:

@@ -53,6 +53,14 @@ class SuiteError(ValueError):
     """A suite that cannot run; the message names the file, the key and what is allowed."""
 
 
+def format_seeds(seeds) -> str:
+    """'0-9' for a run of three or more consecutive seeds, else '0,4' ('-' for none)."""
+    seeds = list(seeds)
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(map(str, seeds)) or "-"
+
+
 @dataclasses.dataclass(frozen=True)
 class SeedGroup:
     """One resolved spec and the seeds that share its vmapped program."""

@@ -39,7 +39,7 @@ from typing import TYPE_CHECKING
 
 from vebench.model_schedule import MODEL_SCHEDULES, run_minibatches
 from vebench.spec import RunSpec
-from vebench.suite import SeedGroup
+from vebench.suite import SeedGroup, format_seeds
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -203,7 +203,7 @@ def measure(
     load = load or host_load
     timers = []
     for i, group in enumerate(groups, 1):
-        echo(f"[compile {i}/{len(groups)}] {group.label}, seeds {_seeds(group.seeds)}")
+        echo(f"[compile {i}/{len(groups)}] {group.label}, seeds {format_seeds(group.seeds)}")
         timer = GroupTimer(group)
         timer.calibrate(burst_s)
         timers.append(timer)
@@ -214,14 +214,6 @@ def measure(
         if on_round is not None:
             on_round(timers, r)
     return timers
-
-
-def _seeds(seeds) -> str:
-    return (
-        f"{seeds[0]}-{seeds[-1]}"
-        if list(seeds) == list(range(seeds[0], seeds[-1] + 1))
-        else (",".join(map(str, seeds)))
-    )
 
 
 def timing_row(timer: GroupTimer, tags: dict, prov: dict, measured_at: str) -> dict:

@@ -111,11 +111,16 @@ class Trainer:
             times["compile"] += time.perf_counter() - t0
         return self._executables[(name, seeds)]
 
+    def _abstract_inputs(self, seeds: int) -> tuple[jax.ShapeDtypeStruct, Any]:
+        """The shapes the programs of `seeds` vmapped seeds are lowered from: the seeds' PRNG
+        keys and the TrainState that `init` makes of them (no data)."""
+        keys = jax.eval_shape(jax.vmap(jax.random.PRNGKey), jnp.zeros((seeds,), jnp.uint32))
+        return keys, jax.eval_shape(self._program("init"), keys)
+
     def executables(self, names, seeds: int) -> tuple[dict[str, Callable], float]:
         """The compiled programs `names` for `seeds` vmapped seeds (kept, as `train` keeps
-        them), and the seconds their compilation took. Keys are uint32 [seeds, 2]."""
-        keys = jax.ShapeDtypeStruct((seeds, 2), jnp.uint32)
-        state = jax.eval_shape(self._program("init"), keys)
+        them), and the seconds their compilation took."""
+        keys, state = self._abstract_inputs(seeds)
         times = {"compile": 0.0}
         return {n: self._compiled(n, keys, state, times) for n in names}, times["compile"]
 
@@ -153,8 +158,7 @@ class Trainer:
         n = len(seeds)
         keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(seeds, jnp.uint32))
         times = {"compile": 0.0}
-        abstract_keys = jax.ShapeDtypeStruct(keys.shape, keys.dtype)
-        abstract_state = jax.eval_shape(self._program("init"), abstract_keys)
+        abstract_keys, abstract_state = self._abstract_inputs(n)
 
         def compiled(name):
             return self._compiled(name, abstract_keys, abstract_state, times)

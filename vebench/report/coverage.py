@@ -28,6 +28,7 @@ import pandas as pd
 from vebench import suite as suites
 from vebench.report.data import training_seconds
 from vebench.spec import RunSpec
+from vebench.timing import config_id
 
 COLUMNS = [
     "suite",
@@ -130,8 +131,6 @@ def timed_seconds(timings: pd.DataFrame | None) -> dict[tuple[str, int], float]:
 
 
 def _timed(group, timed: dict[tuple[str, int], float]) -> float | None:
-    from vebench.timing import config_id
-
     return timed.get((config_id(group.spec), len(group.seeds)))
 
 
