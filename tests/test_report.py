@@ -538,22 +538,24 @@ def test_controlled_timings_make_their_time_table_and_decide_claim_10(worlds, tm
 
 
 def test_timed_ratios_are_taken_within_a_measurement(worlds, tmp_path):
-    """Measurement a: SAC 100 s, CE oracle H=5 25 s, Retrace H=5 50 s; measurement b, on a
-    busier host: SAC 200 s, CE oracle 100 s, no Retrace. CE oracle's cell: seconds the median
-    62.5, ratio to H = 0 the median of 0.25 and 0.5 (not 62.5 / 150); claim 10 from a alone."""
+    """Measurement a, at load 3: SAC 100 s, CE oracle H=5 25 s, Retrace H=5 50 s; measurement b,
+    on a busier host (load 6): SAC 200 s, CE oracle 100 s, no Retrace; e, at load 1: CE oracle
+    40 s alone. CE oracle's cell is a's, the quietest measurement with a ratio: seconds 25, ratio
+    0.25 (not a median of loads' seconds, nor 40 / 100 across measurements); claim 10 from a."""
     env = "inverted_pendulum"
     sac, ce5 = RunSpec(env=env), RunSpec(env=env, expansion="critic", model="oracle", horizon=5)
     retrace5 = RunSpec(env=env, expansion="retrace", horizon=5)
     write_timings(tmp_path, {sac: 100.0, ce5: 25.0, retrace5: 50.0}, name="a")
     write_timings(tmp_path, {sac: 200.0, ce5: 100.0}, host_load=6.0, name="b")
+    write_timings(tmp_path, {ce5: 40.0}, host_load=1.0, name="e")
     # Rows without a readable spec (a damaged or foreign file) are left out, not fatal.
     (tmp_path / "timings" / "c.csv").write_text("spec_json,train_s\nnot json,3\n,4\n")
     (tmp_path / "timings" / "d.csv").write_text("label,train_s\nsac,5\n")
     timings = data.timed_configurations(tmp_path, worlds["holds"].runs)
-    assert len(timings) == 5
+    assert len(timings) == 6
     cell = timetable.timed(timings).set_index(["method", "horizon"]).loc[("SAC-CE (oracle)", 5)]
-    assert (cell.seconds, cell.ratio_h0, cell.programs) == (62.5, 0.375, 2)
-    assert cell.host_load == 4.5
+    assert (cell.seconds, cell.ratio_h0, cell.programs) == (25.0, 0.25, 3)
+    assert cell.host_load == 3.0
     cells = {c.where: c for c in claims.timing_cells(pd.DataFrame(), timings)}
     (oracle,) = cells.values()
     assert oracle.estimate.value == 0.5 and oracle.estimate.n == 1
@@ -795,19 +797,23 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     assert row["hours_done"] == round(500.0 / 3600, 1)  # the two whole Retrace groups: 0.1
     assert row["est_hours"] == round(1000.0 / 3600, 1)  # 0.3
     assert row["unestimated"] == 1  # plain SAC: no whole group recorded, no estimate
-    # A group measured by `vebench time` takes its measurement: plain SAC's 720 s (the median
-    # of 600 and 720 and 900); a measurement of another seed count is another program.
+    # A group measured by `vebench time` takes its quietest measurement: plain SAC's 1440 s at
+    # load 1 of 2 cores (not 600 s at load 8, nor 2880 s at load 3, nor the median); a
+    # measurement of another seed count (5 s, at load 0) is another program.
     sac = by_label["sac H=0 P=1"]
     seeds = ",".join(map(str, sac.seeds))
     timings = pd.DataFrame(
         {
             "config_id": [timing.config_id(sac.spec)] * 4,
             "program_seeds": [seeds, seeds, seeds, "0"],
-            "train_s": [600.0, 720.0, 900.0, 5.0],
+            "train_s": [600.0, 1440.0, 2880.0, 5.0],
+            "host_load": [8.0, 1.0, 3.0, 0.0],
+            "host_cores": [2, 2, 2, 2],
+            "timings_file": ["a.csv", "b.csv", "c.csv", "d.csv"],
         }
     )
     (row,) = coverage.coverage(runs, timings)[0].to_dict("records")
-    assert row["est_hours"] == round(1720.0 / 3600, 1)  # 0.5
+    assert row["est_hours"] == round((1000.0 + 1440.0) / 3600, 1)  # 0.7
     assert (row["timed"], row["unestimated"]) == (1, 0)
 
 

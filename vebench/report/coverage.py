@@ -121,13 +121,22 @@ def wall_estimates(groups, walls: dict[str, float]) -> dict[RunSpec, tuple[float
 
 
 def timed_seconds(timings: pd.DataFrame | None) -> dict[tuple[str, int], float]:
-    """(config_id, seeds per program) -> the median estimated training seconds of its
-    `vebench time` measurements."""
+    """(config_id, seeds per program) -> the estimated training seconds of its quietest
+    `vebench time` measurement (lowest host load per core; the latest among equals), as the
+    time table takes it (`timetable.timed`)."""
     if timings is None or timings.empty:
         return {}
     seeds = timings.program_seeds.astype(str).str.count(",") + 1
-    medians = timings.assign(seeds=seeds).groupby(["config_id", "seeds"]).train_s.median()
-    return {(str(c), int(n)): float(v) for (c, n), v in medians.items()}
+    per_core = (timings.host_load / timings.host_cores.where(timings.host_cores > 0)).fillna(np.inf)
+    quietest = (
+        timings.assign(seeds=seeds, _per_core=per_core)
+        .sort_values(["_per_core", "timings_file"], ascending=[True, False], kind="stable")
+        .drop_duplicates(["config_id", "seeds"])
+    )
+    return {
+        (str(c), int(n)): float(v)
+        for c, n, v in zip(quietest.config_id, quietest.seeds, quietest.train_s, strict=True)
+    }
 
 
 def _timed(group, timed: dict[tuple[str, int], float]) -> float | None:

@@ -7,7 +7,8 @@ the method); for a run resumed from a checkpoint, whose wall is its last program
 summed over all its programs (`data.training_seconds`). Seeds of a group train as one vmapped
 program, so a cell is the time of one program of `seeds_per_program` seeds; the paper's figures
 are per training run. `timed` makes the same table from `vebench time`'s estimates (the parts of
-every group timed in interleaved bursts, so one measurement's cells saw one load). Beside each cell,
+every group timed in interleaved bursts, so one measurement's cells saw one load; a cell timed by
+several measurements is its quietest one's). Beside each cell,
 `host_load`: the median over its programs of the host's 1-minute load average during training
 (`vebench.train.host_load`), and `host_cores`: a load above the cores means the program shared
 them, and its time is not the method's alone (NaN for runs from before the load was recorded).
@@ -150,27 +151,30 @@ def timed_by_measurement(timings: pd.DataFrame) -> pd.DataFrame:
 
 
 def timed(timings: pd.DataFrame) -> pd.DataFrame:
-    """`measured`'s long table from `vebench time` rows (`data.Results.timings`): a cell is the
-    median over the measurements that timed the configuration of its estimated training time
-    of one program (`vebench.timing`), and of its ratio to H = 0 within each measurement (a
-    measurement's parts are timed in interleaved bursts, so its cells saw one host load; two
-    measurements may not have); `programs` counts the measurements."""
+    """`measured`'s long table from `vebench time` rows (`data.Results.timings`): a cell is its
+    quietest measurement's (the lowest host load per core among the measurements that timed the
+    configuration, those that also timed the plain agent first): its estimated training time of
+    one program (`vebench.timing`) and its ratio to H = 0 within that measurement, whose parts
+    were timed in interleaved bursts under one load. Seconds measured on a busier host are not
+    averaged in: on shared cores they say how busy the host was; `programs` counts the
+    measurements that timed the cell."""
     if timings.empty:
         return pd.DataFrame(columns=["setting", "method", "horizon", "seconds", "ratio_h0"])
     each = timed_by_measurement(timings)
     keys = ["setting", "env", "agent", "expansion", "model", "particles", "horizon", "method"]
+    per_core = each.host_load / each.host_cores.where(each.host_cores > 0)
+    each = each.assign(
+        programs=each.groupby(keys, sort=False).measurement.transform("nunique"),
+        _unpaired=~np.isfinite(each.ratio_h0),
+        _per_core=per_core.fillna(np.inf),
+    )
+    # A measurement that also timed the plain agent (so the cell has a ratio) comes first; ties
+    # (loads unrecorded, or equal): the latest measurement, whose file name sorts last.
+    order = ["_unpaired", "_per_core", "measurement"]
     table = (
-        each.groupby(keys, sort=False)
-        .agg(
-            seconds=("seconds", "median"),
-            ratio_h0=("ratio_h0", "median"),
-            programs=("measurement", "nunique"),
-            seeds_per_program=("seeds_per_program", "median"),
-            device=("device", lambda d: ",".join(sorted(set(",".join(d).split(","))))),
-            host_load=("host_load", "median"),
-            host_cores=("host_cores", "max"),
-        )
-        .reset_index()
+        each.sort_values(order, ascending=[True, True, False], kind="stable")
+        .drop_duplicates(keys)
+        .drop(columns=["_unpaired", "_per_core"])
     )
     rank = {s: i for i, s in enumerate(in_paper_order(table.setting.unique()))}
     return table.sort_values(
@@ -257,7 +261,9 @@ TIMED_NOTE = (
     "times: the estimated training time of one program, compilation excluded, from `vebench "
     "time` (each part of every group timed in short interleaved bursts, so the cells of one "
     "measurement saw the same host load; not trained); (xr): ratio to the plain agent at H=0 "
-    "in the same setting; host load: the median 1-minute load average during the measurement"
+    "in the same setting, within one measurement; a configuration timed by several "
+    "measurements: the quietest one's (lowest load per core) of those that timed H=0; host "
+    "load: the median 1-minute load average during the measurement"
 )
 PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
 
