@@ -561,6 +561,28 @@ def test_timed_ratios_are_taken_within_a_measurement(worlds, tmp_path):
     assert oracle.estimate.value == 0.5 and oracle.estimate.n == 1
 
 
+def test_a_particles_row_without_its_plain_agent_is_timed_against_its_own_h0(worlds, tmp_path):
+    """AE with P = 10 stays AE at H = 0, and no plain SAC ran with 10 particles: its row's ratios
+    are to its own H = 0 cell (120 s at H = 0, 360 s at H = 5: x1.0, x3.0), while a P = 1 row
+    keeps plain SAC's (CE oracle 75 s over SAC's 50 s: x1.5)."""
+    env = "inverted_pendulum"
+    ae = {"env": env, "expansion": "actor", "model": "oracle", "particles": 10}
+    write_timings(
+        tmp_path,
+        {
+            RunSpec(env=env): 50.0,
+            RunSpec(env=env, expansion="critic", model="oracle", horizon=5): 75.0,
+            RunSpec(**ae, horizon=0): 120.0,
+            RunSpec(**ae, horizon=5): 360.0,
+        },
+    )
+    timings = data.timed_configurations(tmp_path, worlds["holds"].runs)
+    table = timetable.timed(timings).set_index(["method", "horizon"]).ratio_h0
+    assert table[("SAC-AE (oracle) P=10", 0)] == 1.0
+    assert table[("SAC-AE (oracle) P=10", 5)] == 3.0
+    assert table[("SAC-CE (oracle)", 5)] == 1.5
+
+
 def test_time_table_says_how_loaded_the_host_was(tmp_path):
     """Plain SAC trained at load 1.0 throughout, CE H = 5 at 2, 3, 4, 5 over its four intervals
     (mean 3.5), on 2 cores: the cells carry those loads, the SAC-CE row their range."""

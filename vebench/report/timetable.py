@@ -102,6 +102,10 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
     )
     group = ["setting", "agent", "particles"]
     plain = cells[cells.expansion == "none"].set_index(group).seconds
+    # A method run at H = 0 with P particles where no plain agent is (AE with P > 1 stays AE at
+    # H = 0): its row's ratios are to that H = 0 cell.
+    expanded = cells[(cells.expansion != "none") & (cells.horizon == 0)]
+    own_h0 = expanded.set_index(group + ["expansion", "model"]).seconds
     methods: dict[tuple, set] = {}  # (setting, agent, P) -> the expanded methods run there
     for r in cells[cells.expansion != "none"].itertuples():
         methods.setdefault((r.setting, r.agent, r.particles), set()).add((r.expansion, r.model))
@@ -117,6 +121,8 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
             else sorted(methods.get(key, {("none", "none")}))
         )
         for exp, model in targets:
+            if not np.isfinite(h0) and exp != "none":
+                h0 = own_h0.get((*key, exp, model), np.nan)
             rows.append(
                 {
                     **c.to_dict(),
@@ -253,7 +259,8 @@ def with_paper(table: pd.DataFrame) -> pd.DataFrame:
 NOTE = (
     "times: training wall time per program, compilation excluded (a run resumed from a "
     "checkpoint: its phases over all its programs); (xr): ratio to the plain "
-    "agent at H=0 in the same setting; host load: the range over the row's cells of the "
+    "agent at H=0 in the same setting (a row with P particles and no plain agent of its P: to "
+    "its own H=0); host load: the range over the row's cells of the "
     "median 1-minute load average while they trained, of the host's cores (above them, the "
     "programs shared the CPU; blank: not recorded)"
 )
@@ -261,7 +268,8 @@ TIMED_NOTE = (
     "times: the estimated training time of one program, compilation excluded, from `vebench "
     "time` (each part of every group timed in short interleaved bursts, so the cells of one "
     "measurement saw the same host load; not trained); (xr): ratio to the plain agent at H=0 "
-    "in the same setting, within one measurement; a configuration timed by several "
+    "in the same setting (a row with P particles and no plain agent of its P: to its own H=0), "
+    "within one measurement; a configuration timed by several "
     "measurements: the quietest one's (lowest load per core) of those that timed H=0; host "
     "load: the median 1-minute load average during the measurement"
 )
