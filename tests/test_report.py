@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from vebench import results, timing
 from vebench.cli import app
 from vebench.experiment import run_rows, tidy_metrics
-from vebench.report import claims, data, figures, stats, timetable, write
+from vebench.report import claims, coverage, data, figures, stats, timetable, write
 from vebench.spec import RunSpec, run_id
 from vebench.train import TrainResult
 
@@ -472,8 +472,11 @@ def test_time_table_shows_the_measured_times_and_ratios(worlds):
     assert timetable.human(42) == "42s" and timetable.human(3 * 3600 + 20 * 60) == "3h20m"
 
 
-def write_timings(root, seconds: dict, host_load: float = 3.0, name: str = "t") -> None:
-    """A `vebench time` file `name` under `root`: one row per spec with its estimated seconds."""
+def write_timings(
+    root, seconds: dict, host_load: float = 3.0, name: str = "t", estimator: int | None = None
+) -> None:
+    """A `vebench time` file `name` under `root`: one row per spec with its estimated seconds
+    (and the estimator's version, where given: a file without the column is version 1)."""
     rows = []
     for spec, train_s in seconds.items():
         spec = spec.resolve()
@@ -488,6 +491,7 @@ def write_timings(root, seconds: dict, host_load: float = 3.0, name: str = "t") 
                 "host_cores": 2,
                 "measured_at": "2026-12-16T18:00:00Z",
                 **PROV,
+                **({} if estimator is None else {"estimator": estimator}),
             }
         )
     (root / "timings").mkdir(parents=True, exist_ok=True)
@@ -559,6 +563,29 @@ def test_timed_ratios_are_taken_within_a_measurement(worlds, tmp_path):
     cells = {c.where: c for c in claims.timing_cells(pd.DataFrame(), timings)}
     (oracle,) = cells.values()
     assert oracle.estimate.value == 0.5 and oracle.estimate.n == 1
+
+
+def test_the_newest_estimator_is_taken_before_a_quieter_older_one(worlds, tmp_path):
+    """Measurement a (estimator 1, no column), at load 1: SAC 100 s, CE oracle H=5 25 s,
+    Retrace 50 s; b (estimator 2), at load 4: SAC 120 s, CE oracle 36 s, Retrace 24 s. The
+    table's CE cell is b's (36 s, x0.3), the coverage's seconds are b's, and claim 10 takes
+    b's ratio alone (1.5x, supported), not the median with a's 0.5x."""
+    env = "inverted_pendulum"
+    sac, ce5 = RunSpec(env=env), RunSpec(env=env, expansion="critic", model="oracle", horizon=5)
+    retrace5 = RunSpec(env=env, expansion="retrace", horizon=5)
+    write_timings(tmp_path, {sac: 100.0, ce5: 25.0, retrace5: 50.0}, host_load=1.0, name="a")
+    write_timings(
+        tmp_path, {sac: 120.0, ce5: 36.0, retrace5: 24.0}, host_load=4.0, name="b", estimator=2
+    )
+    timings = data.timed_configurations(tmp_path, worlds["holds"].runs)
+    assert sorted(timings.estimator.tolist()) == [1, 1, 1, 2, 2, 2]
+    cell = timetable.timed(timings).set_index(["method", "horizon"]).loc[("SAC-CE (oracle)", 5)]
+    assert (cell.seconds, cell.ratio_h0, cell.host_load) == (36.0, 0.3, 4.0)
+    seconds = coverage.timed_seconds(timings)
+    assert seconds[(timing.config_id(ce5.resolve()), 3)] == 36.0
+    (oracle,) = claims.timing_cells(pd.DataFrame(), timings)
+    assert oracle.estimate.value == 1.5 and oracle.estimate.n == 1
+    assert oracle.verdict == "supported"
 
 
 def test_a_particles_row_without_its_plain_agent_is_timed_against_its_own_h0(worlds, tmp_path):
@@ -679,7 +706,6 @@ expansion = "retrace"
 
 def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_run(tmp_path):
     from vebench import suite as suites
-    from vebench.report import coverage
 
     path = tmp_path / "cover.toml"
     path.write_text(COVERAGE_SUITE)
@@ -735,7 +761,6 @@ def test_coverage_counts_a_packaged_suite_made_of_another_suites_runs():
     diminishing-horizon: its coverage comes from the runs they share; a suite sharing none is
     not listed."""
     from vebench import suite as suites
-    from vebench.report import coverage
 
     dh = suites.load("diminishing-horizon").scale("cpu")
     ce = [g for g in dh.groups if g.label == "sac-ce-oracle H=1 P=1 on inverted_pendulum"]
@@ -775,7 +800,6 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     over both programs (prefill 0 + train 350 + evaluate 40) make 400 s. The line through them
     is 100 H seconds: the groups still to run at H = 2 and 8 take 200 s and 800 s."""
     from vebench import suite as suites
-    from vebench.report import coverage
 
     path = tmp_path / "cover.toml"
     path.write_text(COVERAGE_SUITE.replace("horizon = [0, 1, 2]", "horizon = [0, 1, 2, 4, 8]"))

@@ -47,6 +47,37 @@ def test_train_seconds_is_the_sum_of_the_parts():
     # 1.5 + 344 x 0.01 + 433 x 0.07 + 2 x 0.2 + 2 x 0.5 = 1.5 + 3.44 + 30.31 + 0.4 + 1.0
     assert timing.train_seconds(timing.Workload(344, 433, 2, 2), costs) == pytest.approx(36.65)
     assert timing.train_seconds(timing.Workload(344, 0, 2, 0), costs) == pytest.approx(5.34)
+    # One minibatch fitted inside each timed iteration (in its 0.01 s): 344 of the 433 are
+    # there, the other 89 at 0.07 s: 1.5 + 3.44 + 6.23 + 0.4 + 1.0.
+    inside = dataclasses.replace(costs, iteration_minibatches=1.0)
+    assert timing.train_seconds(timing.Workload(344, 433, 2, 2), inside) == pytest.approx(12.57)
+    # More inside the iterations than the run fits (never negative): the iterations alone.
+    more = dataclasses.replace(costs, iteration_minibatches=2.0)
+    assert timing.train_seconds(timing.Workload(344, 433, 2, 0), more) == pytest.approx(5.34)
+    # An interval call's fixed cost, 0.25 s, once per interval (2 evaluations): + 0.5.
+    fixed = dataclasses.replace(costs, interval_fixed_s=0.25)
+    assert timing.train_seconds(timing.Workload(344, 0, 2, 0), fixed) == pytest.approx(5.84)
+
+
+def test_a_timed_iteration_fits_the_model_as_the_run_does():
+    """CE on the learned model, paper schedule: from the prefilled replay of 256 transitions
+    a step fits floor((256 + i) / 256) = 1 minibatch for i < 256, so a timed burst of fewer
+    iterations fits one per iteration, inside `iteration_s`; the estimate adds the other
+    433 - 344 = 89 at `minibatch_s`."""
+    from vebench.suite import SeedGroup
+
+    spec = _spec(model_schedule="paper")
+    timer = timing.GroupTimer(SeedGroup(spec, (0,), "ce learned"))
+    timer.calibrate(0.05)
+    assert 1 <= timer.units["interval"] < 256
+    assert timer.iteration_minibatches == 1.0
+    timer.time_round(lambda: 0.0)
+    c = timer.costs()
+    assert c.iteration_minibatches == 1.0 and c.minibatch_s > 0 and c.iteration_s > 0
+    assert c.interval_fixed_s > 0  # the call at no iterations: diagnostics, the state's copy
+    by_hand = c.prefill_s + 344 * c.iteration_s + 89 * c.minibatch_s
+    by_hand += 2 * (c.interval_fixed_s + c.evaluate_s)
+    assert timing.train_seconds(timer.work, c) == pytest.approx(by_hand)
 
 
 def test_config_id_names_the_configuration_not_the_seeds():
@@ -67,11 +98,13 @@ def test_time_measures_every_group_and_writes_its_rows(tiny, tmp_path):
     assert list(rows.label) == ["sac H=0 P=1 on point_mass", "sac-retrace H=2 P=1 on point_mass"]
     assert (rows.rounds == 2).all() and (rows.program_seeds == "0,1").all()
     assert (rows.iterations == 344).all() and (rows.model_minibatches == 0).all()
-    assert (rows[["prefill_s", "iteration_s", "evaluate_s"]] > 0).all().all()
-    by_hand = rows.prefill_s + rows.iterations * rows.iteration_s + rows.evals * rows.evaluate_s
+    assert (rows[["prefill_s", "iteration_s", "evaluate_s", "interval_fixed_s"]] > 0).all().all()
+    by_hand = rows.prefill_s + rows.iterations * rows.iteration_s
+    by_hand += rows.evals * (rows.interval_fixed_s + rows.evaluate_s)
     assert rows.train_s.to_numpy() == pytest.approx(by_hand.to_numpy())
     assert rows.config_id.is_unique and (rows.suite == "tiny").all()
     assert rows.git_commit.notna().all() and rows.device.str.startswith("cpu").all()
+    assert (rows.estimator == timing.ESTIMATOR).all()
     read = timing.read_timings(tmp_path)
     assert len(read) == 2 and set(read.timings_file) == {str(files[0])}
     assert "sac-retrace H=2 P=1 on point_mass | 2 |" in result.output

@@ -6,20 +6,34 @@ runs of one method can differ twofold, and a time table or a speed claim built f
 compares loads as much as methods. `vebench time` measures every group of a plan in one
 process, in rounds: each round times a burst (about `burst_s` seconds) of each part of each
 group in turn, so a change of the host's load during the measurement falls on every group
-alike; a part's cost is its median over the rounds.
+alike; a part's cost is its median over the rounds. A counted part (a loop of `units`
+iterations or minibatches) is timed at its burst's units and at none: the difference over the
+units is its cost per unit, the call at none its fixed cost (dispatch, the state's copy, the
+interval's end-of-interval diagnostics), which a run pays once per interval, not per unit.
 
 A run's training time is a sum of parts whose counts the spec fixes (`workload`):
 
-    train_s = prefill_s + iterations x iteration_s + model_minibatches x minibatch_s
-              + evals x (evaluate_s + analysis_s)
+    train_s = prefill_s + iterations x iteration_s
+              + (model_minibatches - iterations x iteration_minibatches) x minibatch_s
+              + evals x (interval_fixed_s + evaluate_s + analysis_s)
 
 - prefill_s: the prefill program (uniform-action collection and the model's pre-training),
   timed once per round from a fresh state;
-- iteration_s: one training collection iteration without the model fit (a collection step of
-  `num_envs` environments and `num_envs` agent updates), timed as a counted loop; its cost does
-  not depend on how full the replay is (minibatches are drawn uniformly);
-- minibatch_s: one learned-model minibatch (the schedule fits `model_minibatches` of them over
-  the run after pre-training, more as the replay grows: `model_schedule.run_minibatches`);
+- iteration_s: one training collection iteration as the run's interval program runs it (a
+  collection step of `num_envs` environments, the model fit the schedule gives that step, and
+  `num_envs` agent updates), timed as a counted loop from the prefilled state; apart from the
+  fit, its cost does not depend on how full the replay is (minibatches are drawn uniformly);
+- iteration_minibatches: the model minibatches one timed iteration fitted (counted, not timed:
+  the schedule's count on the prefilled replay, at least its minimum per step), already in
+  iteration_s. Timing the fit inside the iteration matters: interleaved with the agent's
+  updates a minibatch costs more than in a loop of minibatches (about 11% of a CE learned
+  iteration on InvertedPendulum, measured on 2 cores at load 5);
+- interval_fixed_s: an interval program's call at no iterations (its model-error diagnostics
+  and the state's copy), once per interval: a quarter of a second for CE learned on
+  InvertedPendulum at load 5, which at a burst's 4 iterations would have added 30% to each;
+- minibatch_s: one learned-model minibatch in a loop of them, the cost of the minibatches the
+  schedule adds as the replay grows (`model_schedule.run_minibatches` counts them all after
+  pre-training);
 - evaluate_s, analysis_s: one evaluation, one target analysis (target-variance runs).
 
 Every figure is for one program of the group's seeds (vmapped), as the time table's walls are.
@@ -44,11 +58,16 @@ from vebench.suite import SeedGroup, format_seeds
 if TYPE_CHECKING:
     import pandas as pd
 
-PART_NAMES = ("prefill", "agent_iterations", "model_minibatches", "evaluate", "target_variance")
-COUNTED_PARTS = ("agent_iterations", "model_minibatches")  # timed per unit, in bursts
+PART_NAMES = ("prefill", "interval", "model_minibatches", "evaluate", "target_variance")
+COUNTED_PARTS = ("interval", "model_minibatches")  # timed per unit (iteration), in bursts
 # Seconds of one timed burst (the counted parts run as many units as fit), and the most units.
 BURST_S = 2.0
 MAX_UNITS = 100_000
+# The estimator's version, in every row: 1 timed the iteration without its model fit and spread
+# a counted call's fixed cost over its units (learned rows 10-25% low); 2 is the sum above. A
+# file without the column is version 1. The tables take a configuration's newest-version
+# measurements first (`report.timetable.timed`, `report.coverage.timed_seconds`).
+ESTIMATOR = 2
 ROUNDS = 3
 
 
@@ -89,15 +108,18 @@ class PartCosts:
     minibatch_s: float
     evaluate_s: float
     analysis_s: float
+    iteration_minibatches: float = 0.0  # model minibatches inside one timed iteration
+    interval_fixed_s: float = 0.0  # an interval call's cost at no iterations
 
 
 def train_seconds(work: Workload, costs: PartCosts) -> float:
     """The estimated training time of one program: the module docstring's sum."""
+    beyond = max(work.model_minibatches - work.iterations * costs.iteration_minibatches, 0.0)
     return (
         costs.prefill_s
         + work.iterations * costs.iteration_s
-        + work.model_minibatches * costs.minibatch_s
-        + work.evals * costs.evaluate_s
+        + beyond * costs.minibatch_s
+        + work.evals * (costs.interval_fixed_s + costs.evaluate_s)
         + work.analyses * costs.analysis_s
     )
 
@@ -122,7 +144,7 @@ class GroupTimer:
         self.trainer = make_train(group.spec)
         spec = self.trainer.spec
         self.work = workload(spec)
-        names = ["init", "prefill", "agent_iterations", "evaluate"]
+        names = ["init", "prefill", "interval", "evaluate"]
         names += ["model_minibatches"] if self.work.model_minibatches else []
         names += ["target_variance"] if self.work.analyses else []
         self.programs, self.compile_s = self.trainer.executables(names, len(group.seeds))
@@ -130,7 +152,9 @@ class GroupTimer:
         self.fresh = jax.block_until_ready(self.programs["init"](keys))
         self.state = jax.block_until_ready(self.programs["prefill"](self.fresh))
         self.units: dict[str, int] = {}  # counted part -> units per burst, set by `calibrate`
+        self.iteration_minibatches = 0.0  # model minibatches per timed iteration, by `calibrate`
         self.samples: dict[str, list[float]] = {part: [] for part in self.parts}
+        self.fixed: dict[str, list[float]] = {part: [] for part in COUNTED_PARTS}
         self.loads: list[float] = []
 
     @property
@@ -156,8 +180,8 @@ class GroupTimer:
 
     def calibrate(self, burst_s: float) -> None:
         """Warm each part with one call and size the counted parts' bursts to about `burst_s`:
-        a call's fixed cost (dispatch, the state's copy) is tens of milliseconds, so the units
-        grow eightfold until a call takes a quarter of the burst, then scale to the burst."""
+        the units grow eightfold until a call takes a quarter of the burst, then scale to the
+        burst (a call's fixed cost is timed apart, `time_round`)."""
         for part in self.parts:
             self._call(part, 1)
             if part not in COUNTED_PARTS:
@@ -167,12 +191,30 @@ class GroupTimer:
                 units = min(units * 8, MAX_UNITS)
                 seconds = self._call(part, units)
             self.units[part] = int(min(max(round(units * burst_s / seconds), 1), MAX_UNITS))
+        if "interval" in self.units:
+            self.iteration_minibatches = self._fitted_per_iteration(self.units["interval"])
+
+    def _fitted_per_iteration(self, units: int) -> float:
+        """Model minibatches per iteration of an `interval` call of `units` iterations from the
+        timed state (the same for every call: each starts from that state)."""
+        import numpy as np
+
+        _, metrics = self.programs["interval"](self.state, np.int32(units))
+        after = float(np.asarray(metrics["model_minibatches"])[0])
+        return (after - float(np.asarray(self.state.model_minibatches)[0])) / units
 
     def time_round(self, load: Callable[[], float]) -> None:
-        """Time each part once, per unit, and record the host's load after the round."""
+        """Time each part once and record the host's load after the round: a counted part at
+        its burst's units and at none, its cost per unit the difference over the units (at
+        least 0) and its fixed cost the call at none."""
         for part in self.parts:
-            units = self.units.get(part, 1)
-            self.samples[part].append(self._call(part, units) / units)
+            if part not in COUNTED_PARTS:
+                self.samples[part].append(self._call(part, 1))
+                continue
+            units = self.units[part]
+            burst, fixed = self._call(part, units), self._call(part, 0)
+            self.samples[part].append(max(burst - fixed, 0.0) / units)
+            self.fixed[part].append(fixed)
         self.loads.append(load())
 
     def costs(self) -> PartCosts:
@@ -180,10 +222,12 @@ class GroupTimer:
         med = {p: statistics.median(v) for p, v in self.samples.items() if v}
         return PartCosts(
             prefill_s=med.get("prefill", 0.0),
-            iteration_s=med.get("agent_iterations", 0.0),
+            iteration_s=med.get("interval", 0.0),
             minibatch_s=med.get("model_minibatches", 0.0),
             evaluate_s=med.get("evaluate", 0.0),
             analysis_s=med.get("target_variance", 0.0),
+            iteration_minibatches=self.iteration_minibatches,
+            interval_fixed_s=statistics.median(self.fixed["interval"] or [0.0]),
         )
 
 
@@ -237,6 +281,7 @@ def timing_row(timer: GroupTimer, tags: dict, prov: dict, measured_at: str) -> d
         "compile_s": timer.compile_s,
         "rounds": len(timer.loads),
         "host_load": statistics.median(timer.loads) if timer.loads else float("nan"),
+        "estimator": ESTIMATOR,
         **prov,
         "measured_at": measured_at,
     }
@@ -263,8 +308,8 @@ def write_timings(path, timers: list[GroupTimer], tags: dict, prov: dict, measur
 
 def read_timings(root) -> pd.DataFrame:
     """Every timings row in `root/**/timings/*.csv` (hidden folders skipped), with the file it
-    came from; an unreadable file is skipped (a timing is a measurement to repeat, not a
-    result)."""
+    came from and its estimator's version (1 where the file has none); an unreadable file is
+    skipped (a timing is a measurement to repeat, not a result)."""
     import pandas as pd
 
     root = Path(root)
@@ -273,9 +318,12 @@ def read_timings(root) -> pd.DataFrame:
         if any(part.startswith(".") for part in path.relative_to(root).parts):
             continue
         try:
-            frames.append(pd.read_csv(path).assign(timings_file=str(path)))
+            frame = pd.read_csv(path).assign(timings_file=str(path))
         except (OSError, ValueError, pd.errors.ParserError):
             continue
+        if "estimator" not in frame:
+            frame["estimator"] = 1
+        frames.append(frame)
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 

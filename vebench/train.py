@@ -30,7 +30,7 @@ from vebench.spec import RunSpec
 PHASES = ("collect", "model_fit", "update")
 PHASE_METRIC = {"collect": "collect", "model_fit": "model", "update": "update"}
 # Programs whose iteration count is an argument shared by the seeds (not vmapped).
-COUNTED = ("interval", "agent_iterations", "model_minibatches")
+COUNTED = ("interval", "model_minibatches")
 
 
 @dataclasses.dataclass
@@ -74,16 +74,7 @@ class Trainer:
             "collect": lambda s: p.collect(s, False),
             "model_fit": lambda s: p.fit_model(s, p.step_minibatches(s)),
             "update": lambda s: jax.lax.scan(lambda s, _: p.update(s), s, None, length=E)[0],
-            # Counted parts of a run for `vebench.timing`: k collection iterations without
-            # the model fit (collection and E agent updates each), and k model minibatches.
-            "agent_iterations": lambda s, k: jax.lax.fori_loop(
-                0,
-                k,
-                lambda _, s: jax.lax.scan(
-                    lambda s, _: p.update(s), p.collect(s, False), None, length=E
-                )[0],
-                s,
-            ),
+            # Counted part of a run for `vebench.timing` (beside `interval`): k minibatches.
             "model_minibatches": lambda s, k: p.fit_model(s, k),
         }[name]
 

@@ -548,9 +548,9 @@ def target_cells(tv: pd.DataFrame) -> list[Cell]:
 def timing_cells(runs: pd.DataFrame, timings: pd.DataFrame | None = None) -> list[Cell]:
     """Per setting and device with CE (oracle or learned) and Retrace at H = 5: the ratio of
     their training times of one program. From the controlled timings (`vebench time`, whose
-    cells of one measurement saw one host load) where a setting and device has them, else from
-    the median full-run walls (wall minus compile), whose loads may differ; per CE model (the
-    note says which).
+    cells of one measurement saw one host load; those of the newest estimator) where a setting
+    and device has them, else from the median full-run walls (wall minus compile), whose loads
+    may differ; per CE model (the note says which).
     A timing is one measurement per program, not a distribution over seeds: no interval;
     supported when Retrace is faster (ratio > 1), beside the paper's 'up to 15x'."""
     from vebench.report import timetable
@@ -558,6 +558,9 @@ def timing_cells(runs: pd.DataFrame, timings: pd.DataFrame | None = None) -> lis
     walls = timetable.measured(runs) if not runs.empty else pd.DataFrame()
     has_timings = timings is not None and not timings.empty
     timed = timetable.timed_by_measurement(timings) if has_timings else pd.DataFrame()
+    if not timed.empty:  # a setting's measurements of its newest estimator (`timing.ESTIMATOR`)
+        newest = timed.groupby(["setting", "agent", "device"]).estimator.transform("max")
+        timed = timed[timed.estimator == newest]
     # (setting, agent, device, CE model) -> (basis, [(CE / Retrace, programs), ...])
     chosen: dict[tuple, tuple[str, list[tuple[float, int]]]] = {}
     for table, basis in ((timed, "timed"), (walls, "walls")):

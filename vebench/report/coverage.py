@@ -122,15 +122,20 @@ def wall_estimates(groups, walls: dict[str, float]) -> dict[RunSpec, tuple[float
 
 def timed_seconds(timings: pd.DataFrame | None) -> dict[tuple[str, int], float]:
     """(config_id, seeds per program) -> the estimated training seconds of its quietest
-    `vebench time` measurement (lowest host load per core; the latest among equals), as the
-    time table takes it (`timetable.timed`)."""
+    `vebench time` measurement of the newest estimator (lowest host load per core; the latest
+    among equals), as the time table takes it (`timetable.timed`)."""
     if timings is None or timings.empty:
         return {}
     seeds = timings.program_seeds.astype(str).str.count(",") + 1
     per_core = (timings.host_load / timings.host_cores.where(timings.host_cores > 0)).fillna(np.inf)
+    version = timings.get("estimator", 1)
     quietest = (
-        timings.assign(seeds=seeds, _per_core=per_core)
-        .sort_values(["_per_core", "timings_file"], ascending=[True, False], kind="stable")
+        timings.assign(seeds=seeds, _per_core=per_core, estimator=version)
+        .sort_values(
+            ["estimator", "_per_core", "timings_file"],
+            ascending=[False, True, False],
+            kind="stable",
+        )
         .drop_duplicates(["config_id", "seeds"])
     )
     return {

@@ -145,22 +145,25 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
 
 def timed_by_measurement(timings: pd.DataFrame) -> pd.DataFrame:
     """`measured`'s long table per `vebench time` measurement (one timings file; column
-    `measurement`): each ratio to H = 0 within its measurement, whose cells saw one host load
-    (NaN where the measurement did not time the plain agent)."""
+    `measurement`, and its estimator's version, `estimator`): each ratio to H = 0 within its
+    measurement, whose cells saw one host load (NaN where the measurement did not time the
+    plain agent)."""
     tables = []
     for path, rows in timings.groupby("timings_file", sort=True):
         table = measured(
             rows.assign(wall_s=rows.train_s, compile_s=0.0, started_at=rows.measured_at.astype(str))
         )
-        tables.append(table.assign(measurement=str(path)))
+        version = int(rows["estimator"].max()) if "estimator" in rows else 1
+        tables.append(table.assign(measurement=str(path), estimator=version))
     return pd.concat(tables, ignore_index=True)
 
 
 def timed(timings: pd.DataFrame) -> pd.DataFrame:
-    """`measured`'s long table from `vebench time` rows (`data.Results.timings`): a cell is its
-    quietest measurement's (the lowest host load per core among the measurements that timed the
-    configuration, those that also timed the plain agent first): its estimated training time of
-    one program (`vebench.timing`) and its ratio to H = 0 within that measurement, whose parts
+    """`measured`'s long table from `vebench time` rows (`data.Results.timings`): a cell is one
+    measurement's of those that timed the configuration (one that also timed the plain agent
+    first, then the newest estimator's, `timing.ESTIMATOR`, then the quietest: the lowest host
+    load per core): its estimated training time of one program (`vebench.timing`) and its
+    ratio to H = 0 within that measurement, whose parts
     were timed in interleaved bursts under one load. Seconds measured on a busier host are not
     averaged in: on shared cores they say how busy the host was; `programs` counts the
     measurements that timed the cell."""
@@ -174,11 +177,12 @@ def timed(timings: pd.DataFrame) -> pd.DataFrame:
         _unpaired=~np.isfinite(each.ratio_h0),
         _per_core=per_core.fillna(np.inf),
     )
-    # A measurement that also timed the plain agent (so the cell has a ratio) comes first; ties
-    # (loads unrecorded, or equal): the latest measurement, whose file name sorts last.
-    order = ["_unpaired", "_per_core", "measurement"]
+    # A measurement that also timed the plain agent (so the cell has a ratio) comes first, then
+    # the newest estimator's; ties (loads unrecorded, or equal): the latest measurement, whose
+    # file name sorts last.
+    order = ["_unpaired", "estimator", "_per_core", "measurement"]
     table = (
-        each.sort_values(order, ascending=[True, True, False], kind="stable")
+        each.sort_values(order, ascending=[True, False, True, False], kind="stable")
         .drop_duplicates(keys)
         .drop(columns=["_unpaired", "_per_core"])
     )
