@@ -127,3 +127,36 @@ def test_time_bad_input_exits_2_and_writes_nothing(tiny, tmp_path, extra, messag
     lines = [line for line in result.output.splitlines() if line.strip()]
     assert len(lines) == 1 and message in lines[0], result.output
     assert not out.exists() and not (tmp_path / "cache").exists()
+
+
+def test_a_plan_past_the_memory_map_limit_is_refused_before_it_aborts():
+    """The process held 1,000 maps; the first group took 2,500 more: 31 groups project to
+    3,500 + 30 x 2,500 = 78,500, past 0.9 x 65,530 = 58,977, so it stops, saying that at most
+    floor((58,977 - 1,000) / 2,500) = 23 groups fit; with the limit at 262,144 they fit."""
+    with pytest.raises(timing.MapLimitError) as caught:
+        timing.check_map_budget(1_000, 3_500, 65_530, 1, 31)
+    message = str(caught.value)
+    assert "the 31 seed groups would need about 78,500 memory maps" in message
+    assert "(2,500 per group, measured on 1)" in message and "at most 23 groups" in message
+    assert "sysctl -w vm.max_map_count=262120" in message
+    timing.check_map_budget(1_000, 3_500, 262_144, 1, 31)
+    # After 10 groups at 2,000 each, 21 more project to 21,000 + 21 x 2,000 = 63,000: refused.
+    with pytest.raises(timing.MapLimitError):
+        timing.check_map_budget(1_000, 21_000, 65_530, 10, 31)
+    counted = timing.memory_maps()  # Linux: this process's maps and the kernel's limit
+    assert counted is None or (counted[0] > 0 and counted[1] > 0)
+
+
+def test_time_past_the_map_limit_exits_2_and_writes_nothing(tiny, tmp_path, monkeypatch):
+    """A kernel whose limit the first group's programs already pass: one line, exit 2, no
+    timings file (the rounds, which write, never start)."""
+    counts = iter([(1_000, 3_000), (2_900, 3_000)])
+    monkeypatch.setattr(timing, "memory_maps", lambda: next(counts))
+    out = tmp_path / "store"
+    args = ["time", str(tiny), "--scale", "smoke", "--out", str(out), "--rounds", "1"]
+    args += ["--burst", "0.05", "--cache-dir", str(tmp_path / "cache")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2, result.output
+    errors = [line for line in result.output.splitlines() if line.startswith("vebench: error")]
+    assert len(errors) == 1 and "vm.max_map_count is 3,000" in errors[0], result.output
+    assert not list(out.glob("timings/*.csv"))

@@ -615,7 +615,8 @@ def time_cli(
     group sees the same host load. Writes OUT/timings/SUITE-SCALE-STAMP-PID.csv after every
     round; `vebench report` and `vebench time-table` show them beside the full runs' walls.
 
-    Exit status: 0, or 2 for bad input (nothing written).
+    Exit status: 0, or 2 for bad input, or for a plan whose compiled programs would pass the
+    kernel's memory-map limit (nothing written).
     """
     loaded, chosen = chosen_plan(suite, scale, only, seeds)
     if not 1 <= rounds <= 100:
@@ -647,6 +648,8 @@ def time_cli(
         )
     except KeyboardInterrupt as exc:
         interrupted(exc, "the rounds finished so far are in the timings file")
+    except timing.MapLimitError as exc:
+        fail(str(exc))
     except outputs.WriteError as exc:
         write_failed(exc)
     typer.echo(timing.format_timings(timers))

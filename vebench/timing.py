@@ -231,6 +231,47 @@ class GroupTimer:
         )
 
 
+# `vebench time` holds every group's compiled programs at once, and XLA's CPU executables take
+# thousands of memory mappings each group (about 2,500 for a diminishing-horizon group on
+# InvertedPendulum): past the kernel's vm.max_map_count (65,530 by default) LLVM aborts the
+# process mid-compilation. The plan stops before that, at this share of the limit.
+MAP_SHARE = 0.9
+
+
+class MapLimitError(RuntimeError):
+    """The plan's compiled programs would not fit in the kernel's memory-map limit."""
+
+
+def memory_maps() -> tuple[int, int] | None:
+    """(this process's memory mappings, the kernel's limit vm.max_map_count); None where
+    /proc does not say (not Linux)."""
+    try:
+        with open("/proc/self/maps") as maps:
+            count = sum(1 for _ in maps)
+        limit = int(Path("/proc/sys/vm/max_map_count").read_text())
+    except (OSError, ValueError):
+        return None
+    return count, limit
+
+
+def check_map_budget(before: int, now: int, limit: int, compiled: int, groups: int) -> None:
+    """Raise `MapLimitError` when `groups` groups would pass `MAP_SHARE` of `limit` mappings:
+    `compiled` of them took `now - before` (the process held `before` without them), and the
+    rest are projected at their mean."""
+    per_group = max(now - before, 0) / compiled
+    projected = now + per_group * (groups - compiled)
+    budget = MAP_SHARE * limit
+    if projected <= budget:
+        return
+    fits = int((budget - before) // per_group) if per_group else groups
+    raise MapLimitError(
+        f"the {groups} seed groups would need about {projected:,.0f} memory maps "
+        f"({per_group:,.0f} per group, measured on {compiled}) and vm.max_map_count is "
+        f"{limit:,}: time at most {max(fits, 1)} groups at once (--only), or raise the limit "
+        f"(sysctl -w vm.max_map_count={4 * limit}); nothing written"
+    )
+
+
 def measure(
     groups: list[SeedGroup],
     echo: Callable[[str], None],
@@ -241,16 +282,22 @@ def measure(
 ) -> list[GroupTimer]:
     """Compile and prefill every group, then `rounds` rounds, each timing every part of every
     group once in turn (`GroupTimer.time_round`); `on_round(timers, r)` after each round (to
-    save what is measured so far). Holds every group's programs and state at once."""
+    save what is measured so far). Holds every group's programs and state at once, so it stops
+    (`MapLimitError`, before any round) as soon as the groups compiled so far project past the
+    kernel's memory-map limit (`check_map_budget`)."""
     from vebench.train import host_load
 
     load = load or host_load
     timers = []
+    start = memory_maps()
     for i, group in enumerate(groups, 1):
         echo(f"[compile {i}/{len(groups)}] {group.label}, seeds {format_seeds(group.seeds)}")
         timer = GroupTimer(group)
         timer.calibrate(burst_s)
         timers.append(timer)
+        now = memory_maps()
+        if start is not None and now is not None:
+            check_map_budget(start[0], now[0], now[1], i, len(groups))
     for r in range(1, rounds + 1):
         for timer in timers:
             timer.time_round(load)

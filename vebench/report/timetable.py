@@ -8,7 +8,8 @@ summed over all its programs (`data.training_seconds`). Seeds of a group train a
 program, so a cell is the time of one program of `seeds_per_program` seeds; the paper's figures
 are per training run. `timed` makes the same table from `vebench time`'s estimates (the parts of
 every group timed in interleaved bursts, so one measurement's cells saw one load; a cell timed by
-several measurements is its quietest one's). Beside each cell,
+several measurements is one of those that timed H = 0, the newest estimator's, its quietest).
+Beside each cell,
 `host_load`: the median over its programs of the host's 1-minute load average during training
 (`vebench.train.host_load`), and `host_cores`: a load above the cores means the program shared
 them, and its time is not the method's alone (NaN for runs from before the load was recorded).
@@ -273,9 +274,9 @@ TIMED_NOTE = (
     "time` (each part of every group timed in short interleaved bursts, so the cells of one "
     "measurement saw the same host load; not trained); (xr): ratio to the plain agent at H=0 "
     "in the same setting (a row with P particles and no plain agent of its P: to its own H=0), "
-    "within one measurement; a configuration timed by several "
-    "measurements: the quietest one's (lowest load per core) of those that timed H=0; host "
-    "load: the median 1-minute load average during the measurement"
+    "within one measurement; a configuration timed by several measurements: of those that "
+    "timed H=0, the newest estimator's (the column estimator), the quietest (lowest load per "
+    "core); host load: the median 1-minute load average during the measurement"
 )
 PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
 
