@@ -384,6 +384,27 @@ def test_every_figure_of_a_full_report_is_drawn(worlds, tmp_path):
     assert html.count("data:image/png;base64,") == len(rep.figures) and "abc123" in html
 
 
+def test_model_error_figure_says_why_an_h0_column_has_no_h_step_error(tmp_path):
+    """CE learned at H = 1 and 5, and AE learned with 10 particles at H = 0 only (no rollout, so
+    its H-step error is NaN, as recorded): CE's panels draw a line per H; AE's H-step panel
+    says that only H = 0 ran, not 'no runs'."""
+    env = "inverted_pendulum"
+    for h in (1, 5):
+        add_group(tmp_path, RunSpec(env=env, expansion="critic", model="learned", horizon=h), noise)
+    ae0 = RunSpec(env=env, expansion="actor", model="learned", horizon=0, particles=10)
+    add_group(tmp_path, ae0, noise, extra={"model_error_h": lambda s, i: np.nan})
+    res = data.load(tmp_path)
+    frames = {m: data.metric_frame(res, m) for m in ("model_error", "model_error_h")}
+    fig = figures.model_errors(frames)
+    titles = [" ".join(ax.get_title().split("\n")) for ax in fig.axes]
+    assert titles == [f"SAC AE learned P=10 {env}", f"SAC CE learned {env}"] * 2
+    one_step_ae, one_step_ce, h_step_ae, h_step_ce = fig.axes
+    assert [line.get_label().split()[0] for line in h_step_ce.lines] == ["H=1", "H=5"]
+    assert len(one_step_ae.lines) == 1 and len(one_step_ce.lines) == 2
+    assert not h_step_ae.lines
+    assert [t.get_text() for t in h_step_ae.texts] == ["only H = 0 so far: no rollout"]
+
+
 def test_model_schedule_ablation_figure(tmp_path):
     # The main grid on the cpu schedule (more runs), the model-schedule suite's paper-schedule
     # setting beside it: plain SAC and CE oracle / learned at H = 5.

@@ -50,9 +50,11 @@ def _grid(rows: int, cols: int, title: str, min_width: float = 0.0):
     return fig, axes
 
 
-def _decorate(ax, title_lines: list[str], xlabel: str, ylabel: str | None = None) -> None:
+def _decorate(
+    ax, title_lines: list[str], xlabel: str, ylabel: str | None = None, empty: str = "no runs"
+) -> None:
     """Title (each line wrapped to the panel's width), axis labels, small ticks, and a legend,
-    or 'no runs' on a panel with nothing drawn (a method not run there)."""
+    or `empty` on a panel with nothing drawn (by default 'no runs': a method not run there)."""
     ax.set_title("\n".join(textwrap.fill(line, 44) for line in title_lines), fontsize=7)
     ax.set_xlabel(xlabel, fontsize=7)
     if ylabel:
@@ -64,7 +66,7 @@ def _decorate(ax, title_lines: list[str], xlabel: str, ylabel: str | None = None
         ax.text(
             0.5,
             0.5,
-            "no runs",
+            empty,
             ha="center",
             va="center",
             transform=ax.transAxes,
@@ -405,6 +407,13 @@ def model_errors(frames: dict[str, pd.DataFrame]):
                 _series(ax, frame, f"H={h}", colours[h])
             if ax.lines:
                 ax.set_yscale("log")
+            ran = base[
+                (base.setting == setting)
+                & (base.agent == agent)
+                & (base.expansion == exp)
+                & (base.particles == p)
+            ]
+            only_h0 = set(ran.horizon) == {0}  # no H-step rollout to compare at H = 0
             _decorate(
                 ax,
                 [
@@ -413,6 +422,7 @@ def model_errors(frames: dict[str, pd.DataFrame]):
                 ],
                 "environment steps",
                 name,
+                empty="only H = 0 so far: no rollout" if only_h0 else "no runs",
             )
     fig.tight_layout()
     return fig
