@@ -2,7 +2,7 @@
 
 The oracle check: after a few random steps, restoring the physics state (q, qd) and stepping with
 the same action must reproduce the real environment's step (observation, reward, termination and
-next physics state) within TOLERANCE, for every environment of the study.
+next physics state) within STEPPED, for every environment of the study.
 """
 
 import functools
@@ -20,8 +20,11 @@ from vebench.envs.core import step_and_reset
 STUDY_ENVS = ["inverted_pendulum", "cartpole_swingup", "hopper", "walker2d", "halfcheetah"]
 # Absolute tolerance on observations / next physics state, relative on reward. The restore goes
 # through the backend's forward kinematics from (q, qd), which reproduces the carried maximal
-# coordinates to float32 rounding.
-TOLERANCE = {"atol": 1e-4, "rtol": 1e-4}
+# coordinates to float32 rounding (RESTORED); one step of the contact solver from there amplifies
+# that rounding (STEPPED: Walker2d's joint velocities by up to 1.7e-4 on an AMD EPYC's float
+# paths), while a restore that lost or misplaced a coordinate is off by orders more.
+RESTORED = {"atol": 1e-4, "rtol": 1e-4}
+STEPPED = {"atol": 1e-3, "rtol": 1e-3}
 
 
 def _oracle_vs_real(env, key):
@@ -59,10 +62,10 @@ def _oracle_vs_real(env, key):
 def test_oracle_restore_matches_real_step(name, variant):
     env = make_env(name, variant=variant)
     out = jax.jit(lambda k: _oracle_vs_real(env, k))(jax.random.PRNGKey(3))
-    np.testing.assert_allclose(out["restored_obs"], out["state_obs"], **TOLERANCE)
-    np.testing.assert_allclose(out["oracle_obs"], out["real_obs"], **TOLERANCE)
-    np.testing.assert_allclose(out["oracle_reward"], out["real_reward"], **TOLERANCE)
-    np.testing.assert_allclose(out["oracle_physics"], out["real_physics"], **TOLERANCE)
+    np.testing.assert_allclose(out["restored_obs"], out["state_obs"], **RESTORED)
+    np.testing.assert_allclose(out["oracle_obs"], out["real_obs"], **STEPPED)
+    np.testing.assert_allclose(out["oracle_reward"], out["real_reward"], **STEPPED)
+    np.testing.assert_allclose(out["oracle_physics"], out["real_physics"], **STEPPED)
     assert bool(out["oracle_term"]) == bool(out["real_term"])
 
 
