@@ -1069,3 +1069,16 @@ def test_the_wide_time_table_keeps_the_paper_order_of_environments():
     )
     wide = timetable.wide(long, compare_paper=False)
     assert list(wide.setting) == ["inverted_pendulum", "cartpole_swingup"]
+
+
+def test_markdown_table_writes_missing_values_empty_in_any_column():
+    """A float column (NaN), a text column with a missing value (as `seeds_for_power` has for a
+    timing claim: pandas 3 keeps it missing through astype(str)) and a '|' in a cell."""
+    from vebench.report.markdown import markdown_table
+
+    df = pd.DataFrame(
+        {"x": [1.23456, np.nan], "power": ["more than 100", np.nan], "note": ["a|b", None]}
+    )
+    assert markdown_table(df) == (
+        "| x | power | note |\n|---|---|---|\n| 1.235 | more than 100 | a/b |\n|  |  |  |"
+    )
