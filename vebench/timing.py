@@ -374,6 +374,22 @@ def read_timings(root) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
+def preferred_first(frame: pd.DataFrame, file_column: str, first: tuple[str, ...] = ()):
+    """`frame`'s timings rows in the order the tables prefer a configuration's measurements:
+    the boolean columns `first` (False first), then the newest estimator (a frame without the
+    column is version 1), then the quietest (the lowest host load per core; unrecorded last),
+    then the latest file (`file_column`: stamped names sort in time). A caller keeps each
+    configuration's first row."""
+    import numpy as np
+
+    per_core = frame.host_load / frame.host_cores.where(frame.host_cores > 0)
+    keyed = frame.assign(_version=frame.get("estimator", 1), _per_core=per_core.fillna(np.inf))
+    order = [*first, "_version", "_per_core", file_column]
+    ascending = [True] * len(first) + [False, True, False]
+    ordered = keyed.sort_values(order, ascending=ascending, kind="stable")
+    return ordered.drop(columns=["_version", "_per_core"])
+
+
 def format_timings(timers: list[GroupTimer]) -> str:
     """A text table: per group, the estimated training time of one program and its parts."""
     from vebench.report.timetable import human

@@ -28,7 +28,7 @@ import pandas as pd
 from vebench import suite as suites
 from vebench.report.data import training_seconds
 from vebench.spec import RunSpec
-from vebench.timing import config_id
+from vebench.timing import config_id, preferred_first
 
 COLUMNS = [
     "suite",
@@ -127,16 +127,8 @@ def timed_seconds(timings: pd.DataFrame | None) -> dict[tuple[str, int], float]:
     if timings is None or timings.empty:
         return {}
     seeds = timings.program_seeds.astype(str).str.count(",") + 1
-    per_core = (timings.host_load / timings.host_cores.where(timings.host_cores > 0)).fillna(np.inf)
-    version = timings.get("estimator", 1)
-    quietest = (
-        timings.assign(seeds=seeds, _per_core=per_core, estimator=version)
-        .sort_values(
-            ["estimator", "_per_core", "timings_file"],
-            ascending=[False, True, False],
-            kind="stable",
-        )
-        .drop_duplicates(["config_id", "seeds"])
+    quietest = preferred_first(timings.assign(seeds=seeds), "timings_file").drop_duplicates(
+        ["config_id", "seeds"]
     )
     return {
         (str(c), int(n)): float(v)

@@ -384,6 +384,8 @@ def model_errors(frames: dict[str, pd.DataFrame]):
     columns = sorted(found, key=lambda c: (order[c[0]], *c[1:]))
     if not columns:
         return None
+    # A column run only at H = 0 has no H-step rollout to compare with the oracle.
+    ran = base.groupby(["setting", "agent", "expansion", "particles"]).horizon.agg(set)
     colours = _colours(base.horizon)
     fig, axes = _grid(
         len(MODEL_METRICS),
@@ -407,13 +409,6 @@ def model_errors(frames: dict[str, pd.DataFrame]):
                 _series(ax, frame, f"H={h}", colours[h])
             if ax.lines:
                 ax.set_yscale("log")
-            ran = base[
-                (base.setting == setting)
-                & (base.agent == agent)
-                & (base.expansion == exp)
-                & (base.particles == p)
-            ]
-            only_h0 = set(ran.horizon) == {0}  # no H-step rollout to compare at H = 0
             _decorate(
                 ax,
                 [
@@ -422,7 +417,9 @@ def model_errors(frames: dict[str, pd.DataFrame]):
                 ],
                 "environment steps",
                 name,
-                empty="only H = 0 so far: no rollout" if only_h0 else "no runs",
+                empty="only H = 0 so far: no rollout"
+                if ran[(setting, agent, exp, p)] == {0}
+                else "no runs",
             )
     fig.tight_layout()
     return fig

@@ -22,6 +22,7 @@ from importlib import resources
 import numpy as np
 import pandas as pd
 
+from vebench import timing
 from vebench.report.data import EXPANSION_SHORT, in_paper_order
 from vebench.report.markdown import markdown_table
 
@@ -154,7 +155,7 @@ def timed_by_measurement(timings: pd.DataFrame) -> pd.DataFrame:
         table = measured(
             rows.assign(wall_s=rows.train_s, compile_s=0.0, started_at=rows.measured_at.astype(str))
         )
-        version = int(rows["estimator"].max()) if "estimator" in rows else 1
+        version = int(rows.estimator.max())  # `timing.read_timings` gives every row one
         tables.append(table.assign(measurement=str(path), estimator=version))
     return pd.concat(tables, ignore_index=True)
 
@@ -172,20 +173,15 @@ def timed(timings: pd.DataFrame) -> pd.DataFrame:
         return pd.DataFrame(columns=["setting", "method", "horizon", "seconds", "ratio_h0"])
     each = timed_by_measurement(timings)
     keys = ["setting", "env", "agent", "expansion", "model", "particles", "horizon", "method"]
-    per_core = each.host_load / each.host_cores.where(each.host_cores > 0)
     each = each.assign(
         programs=each.groupby(keys, sort=False).measurement.transform("nunique"),
         _unpaired=~np.isfinite(each.ratio_h0),
-        _per_core=per_core.fillna(np.inf),
     )
-    # A measurement that also timed the plain agent (so the cell has a ratio) comes first, then
-    # the newest estimator's; ties (loads unrecorded, or equal): the latest measurement, whose
-    # file name sorts last.
-    order = ["_unpaired", "estimator", "_per_core", "measurement"]
+    # A measurement that also timed the plain agent (so the cell has a ratio) comes first.
     table = (
-        each.sort_values(order, ascending=[True, False, True, False], kind="stable")
+        timing.preferred_first(each, "measurement", first=("_unpaired",))
         .drop_duplicates(keys)
-        .drop(columns=["_unpaired", "_per_core"])
+        .drop(columns=["_unpaired"])
     )
     rank = {s: i for i, s in enumerate(in_paper_order(table.setting.unique()))}
     return table.sort_values(
