@@ -494,10 +494,16 @@ def test_time_table_shows_the_measured_times_and_ratios(worlds):
 
 
 def write_timings(
-    root, seconds: dict, host_load: float = 3.0, name: str = "t", estimator: int | None = None
+    root,
+    seconds: dict,
+    host_load: float = 3.0,
+    name: str = "t",
+    estimator: int | None = None,
+    seeds=SEEDS,
 ) -> None:
     """A `vebench time` file `name` under `root`: one row per spec with its estimated seconds
-    (and the estimator's version, where given: a file without the column is version 1)."""
+    of a program of `seeds` (and the estimator's version, where given: a file without the
+    column is version 1)."""
     rows = []
     for spec, train_s in seconds.items():
         spec = spec.resolve()
@@ -506,7 +512,7 @@ def write_timings(
                 "config_id": timing.config_id(spec),
                 "spec_json": json.dumps(spec.to_dict(), sort_keys=True),
                 "label": spec.method,
-                "program_seeds": "0,1,2",
+                "program_seeds": ",".join(map(str, seeds)),
                 "train_s": train_s,
                 "host_load": host_load,
                 "host_cores": 2,
@@ -550,13 +556,18 @@ def test_controlled_timings_make_their_time_table_and_decide_claim_10(worlds, tm
     assert learned.estimate.value == pytest.approx(330 / 105) and "full-run walls" in learned.note
     assert "timed by" not in cells[f"{env}: DDPG CE oracle vs Retrace H=5 on cpu:cpu"].note
     # The check: each timed configuration beside its wall, plain SAC's H = 0 cell once.
-    check = timetable.timing_check(timetable.timed(timings), timetable.measured(data.per_run(res)))
+    walls = timetable.measured(data.per_run(res))
+    check = timetable.timing_check(timetable.timed(timings), walls)
     assert check[["method", "horizon", "timed_s", "wall_s"]].values.tolist() == [
         ["SAC", 0, 100.0, 80.0],
         ["SAC-CE (oracle)", 5, 25.0, 330.0],
         ["SAC-Retrace", 5, 50.0, 105.0],
     ]
     assert check.wall_over_timed.tolist() == pytest.approx([0.8, 13.2, 2.1])
+    # A timing of programs of another seed count is not checked against these walls.
+    write_timings(tmp_path / "three", {RunSpec(env=env): 60.0}, seeds=(0, 1, 2))
+    three = data.timed_configurations(tmp_path / "three", res.runs)
+    assert timetable.timing_check(timetable.timed(three), walls).empty
     rep = write.build(dataclasses.replace(res, timings=timings), "store")
     assert "time_table_timed" in rep.tables and "vebench time" in rep.tables["time_table_timed"][1]
     assert len(rep.tables["timing_check"][0]) == 3
@@ -603,7 +614,7 @@ def test_the_newest_estimator_is_taken_before_a_quieter_older_one(worlds, tmp_pa
     cell = timetable.timed(timings).set_index(["method", "horizon"]).loc[("SAC-CE (oracle)", 5)]
     assert (cell.seconds, cell.ratio_h0, cell.host_load) == (36.0, 0.3, 4.0)
     seconds = coverage.timed_seconds(timings)
-    assert seconds[(timing.config_id(ce5.resolve()), 3)] == 36.0
+    assert seconds[(timing.config_id(ce5.resolve()), len(SEEDS))] == 36.0
     (oracle,) = claims.timing_cells(pd.DataFrame(), timings)
     assert oracle.estimate.value == 1.5 and oracle.estimate.n == 1
     assert oracle.verdict == "supported"
@@ -797,6 +808,8 @@ def test_coverage_counts_a_packaged_suite_made_of_another_suites_runs():
             "wall_s": 300.0,
             "compile_s": 10.0,
             "resumed_from_interval": 0,
+            "started_at": "2026-12-14T00:00:00+00:00",
+            "program_seeds": "0,1,2",
         }
     )
     table, notes = coverage.coverage(runs)
@@ -830,7 +843,8 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
 
     def record(label, wall, seeds=None, **phases):
         for r in by_label[label].run_ids()[:seeds]:
-            rows.append({"run_id": r, "wall_s": wall, "compile_s": 10.0, **phases})
+            program = {"started_at": label, "program_seeds": "0,1"}
+            rows.append({"run_id": r, "wall_s": wall, "compile_s": 10.0, **program, **phases})
 
     record("sac-retrace H=1 P=1", 100.0, resumed_from_interval=0, train_s=80.0, evaluate_s=5.0)
     record(
@@ -846,7 +860,7 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
         status="complete", suite="cover", scale="smoke", suite_source=str(path)
     )
     walls = coverage.walls_of(runs)
-    assert sorted(walls.values()) == [50.0, 100.0, 100.0, 400.0, 400.0]
+    assert sorted(seconds for _, seconds in walls.values()) == [50.0, 100.0, 100.0, 400.0, 400.0]
     lines = coverage.wall_estimates(plan.groups, walls)
     retrace = coverage.method_key(by_label["sac-retrace H=1 P=1"])
     assert lines[retrace] == pytest.approx((0.0, 100.0), abs=1e-9)
@@ -882,6 +896,55 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     (row,) = coverage.coverage(runs, timings)[0].to_dict("records")
     assert row["est_hours"] == round((1000.0 + 1440.0) / 3600, 1)  # 0.7
     assert (row["timed"], row["unestimated"]) == (1, 0)
+
+
+def test_a_group_trained_a_seed_at_a_time_is_timed_as_its_programs(tmp_path):
+    """Plain SAC trained whole (seeds 0 and 1: one program of 100 s, compile 20 s); Retrace H=1
+    a seed at a time (`--seeds 0`, then `--seeds 1`: programs of 60 s and 70 s); Retrace H=2
+    whole (230 s). Coverage: H=1's group took 130 s, the sum of its programs (not the 70 s of
+    the longest); the line through 130 s at H=1 and 230 s at H=2 gives H=4 430 s. Time table:
+    H=1's cell is the median of its one-seed programs (40 s, 50 s: 45 s) in a row of its own,
+    without a ratio (no plain one-seed program to compare it with); H=2 keeps plain SAC's
+    (210 s / 80 s)."""
+    from vebench import suite as suites
+
+    path = tmp_path / "cover.toml"
+    path.write_text(COVERAGE_SUITE.replace("horizon = [0, 1, 2]", "horizon = [0, 1, 2, 4]"))
+    plan = suites.load(str(path)).scale("smoke")
+    by_label = {g.label.split(" on ")[0]: g for g in plan.groups}
+    tags = {"suite": "cover", "scale": "smoke", "suite_source": str(path)}
+    store = tmp_path / "store"
+    add_group(
+        store, by_label["sac H=0 P=1"].spec, lambda s: 10.0, wall_s=100.0, tags=tags, seeds=(0, 1)
+    )
+    retrace1 = by_label["sac-retrace H=1 P=1"].spec
+    add_group(store, retrace1, lambda s: 5.0, wall_s=60.0, tags=tags, seeds=(0,))
+    add_group(store, retrace1, lambda s: 6.0, wall_s=70.0, tags=tags, seeds=(1,))
+    retrace2 = by_label["sac-retrace H=2 P=1"].spec
+    add_group(store, retrace2, lambda s: 7.0, wall_s=230.0, tags=tags, seeds=(0, 1))
+    res = data.load(store)
+    walls = coverage.walls_of(res.runs)
+    assert coverage.group_wall(by_label["sac-retrace H=1 P=1"].run_ids(), walls) == 130.0
+    assert coverage.group_wall(by_label["sac-retrace H=2 P=1"].run_ids(), walls) == 230.0
+    lines = coverage.wall_estimates(plan.groups, walls)
+    assert lines[coverage.method_key(by_label["sac-retrace H=1 P=1"])] == pytest.approx(
+        (30.0, 100.0)
+    )
+    (row,) = coverage.coverage(res.runs)[0].to_dict("records")
+    assert row["hours_done"] == round(460.0 / 3600, 1)
+    assert (
+        row["est_hours"] == round(430.0 / 3600, 1) and row["still_to_run"] == "sac-retrace H=4 P=1"
+    )
+    table = timetable.measured(data.per_run(res))
+    cells = table.set_index(["method", "horizon", "seeds_per_program"])
+    one = cells.loc[("SAC-Retrace", 1, 1)]
+    assert (one.seconds, one.programs) == (45.0, 2) and math.isnan(one.ratio_h0)
+    assert cells.loc[("SAC-Retrace", 2, 2), "ratio_h0"] == pytest.approx(210.0 / 80.0)
+    rows = timetable.wide(table, compare_paper=False)
+    retrace = rows[rows.method == "SAC-Retrace"]
+    assert retrace["seeds/program"].tolist() == ["2", "1"]
+    assert retrace["H=1"].tolist() == ["", "45s"]
+    assert retrace["H=2"].tolist() == ["3m30s (x2.6)", ""]
 
 
 def test_training_seconds_of_a_resumed_run_sum_its_phases_over_its_programs():

@@ -569,7 +569,9 @@ def timing_cells(runs: pd.DataFrame, timings: pd.DataFrame | None = None) -> lis
         at5 = table[(table.horizon == 5) & (table.particles == 1)]
         # A timed ratio is taken within one measurement (one host load), then the median over
         # the measurements; the walls' cells are medians over programs already.
-        by = ["setting", "agent", "device"] + (["measurement"] if basis == "timed" else [])
+        # Times of programs of different seed counts are not compared (`timetable.measured`).
+        by = ["setting", "agent", "device", "seeds_per_program"]
+        by += ["measurement"] if basis == "timed" else []
         found = {}
         for key, g in at5.groupby(by):
             retrace = g[g.expansion == "retrace"]

@@ -7,7 +7,8 @@ report reads the same on every machine; a suite that is not packaged is read fro
 `suite_source` path its runs recorded, where that file still exists. A run counts as recorded
 when its row is complete or diverged (a diverged run is a result); failed runs are to run.
 
-`hours_done` is the sum of the recorded groups' training walls (`walls_of`). The hours still to
+`hours_done` is the sum of the recorded groups' training walls (`group_wall`: a group trained a
+seed at a time took the sum of its programs' walls). The hours still to
 run are, for a group measured by `vebench time`, its estimated training time there (the median
 over its measurements; `timed` counts these groups), and otherwise estimated from the recorded
 walls (`wall_estimates`): per method and setting (a group's spec without its H), a straight line
@@ -80,15 +81,32 @@ def compact(labels: list[str]) -> str:
     return "; ".join(k.format(",".join(hs)) if hs else k for k, hs in merged.items())
 
 
-def walls_of(runs: pd.DataFrame) -> dict[str, float]:
-    """run_id -> the seconds its group's training took, for the recorded runs: the program's
-    wall, or for a run resumed from a checkpoint (whose wall is its last program's) its last
-    compile plus its phases summed over the programs (`data.training_seconds`)."""
+def walls_of(runs: pd.DataFrame) -> dict[str, tuple[tuple[str, str], float]]:
+    """run_id -> (its program, the seconds that program's training took), for the recorded runs.
+    A program is named by its (started_at, program_seeds): the runs trained together share it.
+    The seconds are the program's wall, or for a run resumed from a checkpoint (whose wall is its
+    last program's) its last compile plus its phases summed over the programs
+    (`data.training_seconds`)."""
     ok = runs[runs.status.isin(RECORDED)]
     resumed = ok.resumed_from_interval.fillna(0) > 0
     phases = training_seconds(ok) + ok.compile_s.astype(float).fillna(0.0)
     seconds = ok.wall_s.astype(float).where(~resumed, phases)
-    return dict(zip(ok.run_id.astype(str), seconds, strict=True))
+    programs = zip(ok.started_at.astype(str), ok.program_seeds.astype(str), strict=True)
+    return {
+        str(r): (program, float(s))
+        for r, program, s in zip(ok.run_id, programs, seconds, strict=True)
+    }
+
+
+def group_wall(run_ids, walls) -> float:
+    """The seconds a group's runs took: the sum over the programs that trained them of each
+    program's wall (one program for a group trained whole; one per seed for a group trained a
+    seed at a time with `--seeds`). walls: `walls_of`; every id must be in it."""
+    by_program: dict[tuple[str, str], float] = {}
+    for r in run_ids:
+        program, seconds = walls[r]
+        by_program[program] = max(by_program.get(program, 0.0), seconds)
+    return sum(by_program.values())
 
 
 def method_key(group) -> RunSpec:
@@ -104,13 +122,13 @@ def wall_estimates(groups, walls: dict[str, float]) -> dict[RunSpec, tuple[float
     through its recorded groups' walls, where it has two or more horizons.
 
     groups: seed groups of the plans. walls: `walls_of` the runs. A group counts when every one
-    of its runs has a wall; its wall is theirs (one program trains them all)."""
+    of its runs has a wall; its wall is `group_wall`."""
     points: dict[RunSpec, dict[int, float]] = {}
     for group in groups:
         ids = group.run_ids()
         if not all(r in walls for r in ids):
             continue
-        points.setdefault(method_key(group), {})[group.spec.horizon] = max(walls[r] for r in ids)
+        points.setdefault(method_key(group), {})[group.spec.horizon] = group_wall(ids, walls)
     lines = {}
     for key, by_h in points.items():
         if len(by_h) >= 2:
@@ -166,7 +184,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, t
             for grp, m in zip(to_run, measured, strict=True)
         ]
         took = [
-            max(walls[r] for r in grp.run_ids())
+            group_wall(grp.run_ids(), walls)
             for grp in groups
             if done[grp] == len(grp.seeds) and all(r in walls for r in grp.run_ids())
         ]

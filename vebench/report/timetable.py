@@ -1,18 +1,21 @@
 """The computation-time table: measured training time per configuration, in human units, with
 each cell's ratio to H = 0, and optionally the paper's A100 figures beside it.
 
-A cell is the median, over the programs that trained the configuration, of the program's wall
-time minus its compile time (compilation depends on the state of the compilation cache, not on
-the method); for a run resumed from a checkpoint, whose wall is its last program's, its phases
-summed over all its programs (`data.training_seconds`). Seeds of a group train as one vmapped
-program, so a cell is the time of one program of `seeds_per_program` seeds; the paper's figures
-are per training run. `timed` makes the same table from `vebench time`'s estimates (the parts of
-every group timed in interleaved bursts, so one measurement's cells saw one load; a cell timed by
-several measurements is one of those that timed H = 0, the newest estimator's, its quietest).
-Beside each cell,
-`host_load`: the median over its programs of the host's 1-minute load average during training
-(`vebench.train.host_load`), and `host_cores`: a load above the cores means the program shared
-them, and its time is not the method's alone (NaN for runs from before the load was recorded).
+A cell is the median, over the programs that trained the configuration, of the program's wall time
+minus its compile time (compilation depends on the state of the compilation cache, not on the
+method); for a run resumed from a checkpoint, whose wall is its last program's, its phases summed
+over all its programs (`data.training_seconds`). Seeds of a group train as one vmapped program, so
+a cell is the time of one program of `seeds_per_program` seeds; the paper's figures are per
+training run. A configuration trained in programs of different sizes (a group trained a seed at a
+time with `--seeds`) has one cell per size, and a ratio to H = 0 only to a plain agent's program of
+the same size: on a CPU a program's time grows with its seeds, on a GPU it hardly does, so times of
+different sizes are not compared. `timed` makes the same table from `vebench time`'s estimates (the
+parts of every group timed in interleaved bursts, so one measurement's cells saw one load; a cell
+timed by several measurements is one of those that timed H = 0, the newest estimator's, its
+quietest). Beside each cell, `host_load`: the median over its programs of the host's 1-minute load
+average during training (`vebench.train.host_load`), and `host_cores`: a load above the cores means
+the program shared them, and its time is not the method's alone (NaN for runs from before the load
+was recorded).
 """
 
 from __future__ import annotations
@@ -86,23 +89,23 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
         if column not in s:
             s[column] = np.nan
     config = ["setting", "env", "agent", "expansion", "model", "particles", "horizon"]
-    programs = s.drop_duplicates(config + ["started_at", "program_seeds"])
+    config += ["seeds_per_program"]
+    programs = s.drop_duplicates(config[:-1] + ["started_at", "program_seeds"])
+    programs = programs.assign(
+        seeds_per_program=[len(str(p).split(",")) for p in programs.program_seeds]
+    )
     cells = (
         programs.groupby(config)
         .agg(
             seconds=("train_s", "median"),
             programs=("train_s", "size"),
-            seeds_per_program=(
-                "program_seeds",
-                lambda p: int(np.median([len(x.split(",")) for x in p])),
-            ),
             device=("device", lambda d: ",".join(sorted(set(d)))),
             host_load=("host_load", "median"),
             host_cores=("host_cores", "max"),
         )
         .reset_index()
     )
-    group = ["setting", "agent", "particles"]
+    group = ["setting", "agent", "particles", "seeds_per_program"]
     plain = cells[cells.expansion == "none"].set_index(group).seconds
     # A method run at H = 0 with P particles where no plain agent is (AE with P > 1 stays AE at
     # H = 0): its row's ratios are to that H = 0 cell.
@@ -113,14 +116,14 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
         methods.setdefault((r.setting, r.agent, r.particles), set()).add((r.expansion, r.model))
     rows = []
     for _, c in cells.iterrows():
-        key = (c.setting, c.agent, c.particles)
+        key = (c.setting, c.agent, c.particles, c.seeds_per_program)
         h0 = plain.get(key, np.nan)
         # The plain H = 0 run is the H = 0 cell of every method row beside it (its own row
         # when there is none).
         targets = (
             [(c.expansion, c.model)]
             if c.expansion != "none"
-            else sorted(methods.get(key, {("none", "none")}))
+            else sorted(methods.get(key[:3], {("none", "none")}))
         )
         for exp, model in targets:
             if not np.isfinite(h0) and exp != "none":
@@ -139,7 +142,8 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
     table = pd.DataFrame(rows)
     rank = {s: i for i, s in enumerate(in_paper_order(table.setting.unique()))}
     return table.sort_values(
-        ["setting", "method", "horizon"],
+        ["setting", "method", "seeds_per_program", "horizon"],
+        ascending=[True, True, False, True],
         key=lambda col: col.map(rank) if col.name == "setting" else col,
         ignore_index=True,
     )
@@ -173,6 +177,7 @@ def timed(timings: pd.DataFrame) -> pd.DataFrame:
         return pd.DataFrame(columns=["setting", "method", "horizon", "seconds", "ratio_h0"])
     each = timed_by_measurement(timings)
     keys = ["setting", "env", "agent", "expansion", "model", "particles", "horizon", "method"]
+    keys += ["seeds_per_program"]
     each = each.assign(
         programs=each.groupby(keys, sort=False).measurement.transform("nunique"),
         _unpaired=~np.isfinite(each.ratio_h0),
@@ -185,26 +190,33 @@ def timed(timings: pd.DataFrame) -> pd.DataFrame:
     )
     rank = {s: i for i, s in enumerate(in_paper_order(table.setting.unique()))}
     return table.sort_values(
-        ["setting", "method", "horizon"],
+        ["setting", "method", "seeds_per_program", "horizon"],
+        ascending=[True, True, False, True],
         key=lambda col: col.map(rank) if col.name == "setting" else col,
         ignore_index=True,
     )
 
 
 def timing_check(timed_table: pd.DataFrame, walls_table: pd.DataFrame) -> pd.DataFrame:
-    """Per configuration both timed (`timed`) and trained (`measured`): setting, method, horizon,
+    """Per configuration both timed (`timed`) and trained (`measured`) in programs of the same
+    seeds: setting, method, horizon, seeds_per_program,
     the timed estimate and the full-run wall (seconds of one program, compilation excluded),
     their ratio wall / timed and each one's host load; the plain H = 0 cell once per setting,
     agent and particles (`measured` repeats it in every method's row)."""
-    columns = ["setting", "method", "horizon", "timed_s", "wall_s", "wall_over_timed"]
+    columns = ["setting", "method", "horizon", "seeds_per_program", "timed_s", "wall_s"]
+    columns += ["wall_over_timed"]
     columns += ["timed_host_load", "wall_host_load", "device"]
     if timed_table.empty or walls_table.empty:
         return pd.DataFrame(columns=columns)
-    keys = ["setting", "method", "horizon", "device"]
+    keys = ["setting", "method", "horizon", "seeds_per_program", "device"]
     both = timed_table.merge(walls_table, on=keys, suffixes=("_timed", "_wall"))
-    both = both.drop_duplicates(["setting", "agent_timed", "particles_timed", "horizon", "method"])
+    both = both.drop_duplicates(
+        ["setting", "agent_timed", "particles_timed", "horizon", "method", "seeds_per_program"]
+    )
     h0 = both.horizon == 0
-    plain = both[h0].drop_duplicates(["setting", "agent_timed", "particles_timed"])
+    plain = both[h0].drop_duplicates(
+        ["setting", "agent_timed", "particles_timed", "seeds_per_program"]
+    )
     plain = plain.assign(
         method=[
             _row_name(a, "none", "none", p)
@@ -218,7 +230,7 @@ def timing_check(timed_table: pd.DataFrame, walls_table: pd.DataFrame) -> pd.Dat
         wall_over_timed=both.seconds_wall / both.seconds_timed,
         timed_host_load=both.host_load_timed,
         wall_host_load=both.host_load_wall,
-    )[columns].sort_values(["setting", "method", "horizon"], ignore_index=True)
+    )[columns].sort_values(["setting", "method", "seeds_per_program", "horizon"], ignore_index=True)
 
 
 CHECK_NOTE = (
@@ -261,7 +273,8 @@ NOTE = (
     "times: training wall time per program, compilation excluded (a run resumed from a "
     "checkpoint: its phases over all its programs); (xr): ratio to the plain "
     "agent at H=0 in the same setting (a row with P particles and no plain agent of its P: to "
-    "its own H=0); host load: the range over the row's cells of the "
+    "its own H=0) in programs of as many seeds (a method trained in programs of different "
+    "seed counts has a row per count); host load: the range over the row's cells of the "
     "median 1-minute load average while they trained, of the host's cores (above them, the "
     "programs shared the CPU; blank: not recorded)"
 )
@@ -288,12 +301,14 @@ def _load_range(cells: pd.DataFrame) -> str:
 
 
 def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
-    """The table as the paper shows it: one row per (setting, method), one column per H with
-    'time (xratio)' (and ' / paper time (xratio)'), then the device and seeds per program; rows
-    in the long table's order (settings in the paper's order of environments)."""
+    """The table as the paper shows it: one row per (setting, method, seeds per program), one
+    column per H with 'time (xratio)' (and ' / paper time (xratio)'), then the device and seeds
+    per program; rows in the long table's order (settings in the paper's order of
+    environments)."""
     horizons = sorted(table.horizon.unique())
     rows = []
-    for (setting, method), g in table.groupby(["setting", "method"], sort=False):
+    by = ["setting", "method", "seeds_per_program"]
+    for (setting, method, _), g in table.groupby(by, sort=False):
         row = {"setting": setting, "method": method}
         for h in horizons:
             c = g[g.horizon == h]
