@@ -477,6 +477,31 @@ def test_discount_ablation_figure(tmp_path):
     assert len(fig.axes) == 4 and "other discounts" not in fig.texts[0].get_text()
 
 
+def test_a_configuration_short_of_its_studys_seeds_is_drawn_hollow(tmp_path):
+    """CE oracle at H = 1 and 5 on all five seeds, H = 10 on two so far: in the horizon
+    figure H = 10's points (final return and mean over training) are hollow, the others
+    filled, and the title says what hollow means."""
+    env = "inverted_pendulum"
+    add_group(tmp_path, RunSpec(env=env), lambda s: 500 + noise(s))
+    for h, seeds in ((1, SEEDS), (5, SEEDS), (10, (0, 1))):
+        spec = RunSpec(env=env, expansion="critic", model="oracle", horizon=h)
+        add_group(tmp_path, spec, lambda s: 600 + noise(s), seeds=seeds)
+    fig = figures.horizon_summary(data.per_run(data.load(tmp_path)), "sac")
+    for ax in fig.axes:
+        hollow = [
+            line for line in ax.lines if line.get_markerfacecolor() in ("white", (1, 1, 1, 1))
+        ]
+        assert len(hollow) == 1 and list(hollow[0].get_xdata()) == [10]
+    assert "hollow: fewer seeds so far" in " ".join(fig.texts[0].get_text().split())
+    # All on their study's seeds: nothing hollow, no note.
+    full = tmp_path / "full"
+    add_group(full, RunSpec(env=env), lambda s: 500 + noise(s))
+    add_group(full, RunSpec(env=env, expansion="critic", model="oracle", horizon=1), lambda s: 6)
+    fig = figures.horizon_summary(data.per_run(data.load(full)), "sac")
+    assert all(line.get_markerfacecolor() != "white" for ax in fig.axes for line in ax.lines)
+    assert "hollow" not in fig.texts[0].get_text()
+
+
 def test_time_table_shows_the_measured_times_and_ratios(worlds):
     table = timetable.with_paper(timetable.measured(data.per_run(worlds["holds"])))
     row = table[(table.method == "SAC-CE (oracle)") & (table.horizon == 5)].iloc[0]

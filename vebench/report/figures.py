@@ -196,11 +196,19 @@ def _horizon_estimates(
     return pd.DataFrame(rows)
 
 
-def _errorbar(ax, xs, estimates, label, **style) -> None:
+def _errorbar(ax, xs, estimates, label, full_n: int = 0, **style) -> int:
+    """Points with their intervals; a point of fewer than `full_n` seeds (a configuration not
+    yet run on all the seeds of its study) is drawn hollow. Returns how many were."""
     values = np.array([e.value for e in estimates])
     lo = np.array([e.value - e.lo if e.has_interval else 0.0 for e in estimates])
     hi = np.array([e.hi - e.value if e.has_interval else 0.0 for e in estimates])
-    ax.errorbar(xs, values, yerr=[lo, hi], label=label, capsize=2, marker="o", ms=3, **style)
+    bars = ax.errorbar(xs, values, yerr=[lo, hi], label=label, capsize=2, marker="o", ms=3, **style)
+    partial = np.array([e.n < full_n for e in estimates], bool)
+    if partial.any():
+        color = bars.lines[0].get_color()
+        xs_partial = np.asarray(xs)[partial]
+        ax.plot(xs_partial, values[partial], "o", ms=3, mfc="white", mec=color, zorder=3)
+    return int(partial.sum())
 
 
 # field -> (its values in a title, the figure's name) of each ablation figure.
@@ -259,18 +267,26 @@ def horizon_summary(summary: pd.DataFrame, agent: str):
     settings = in_paper_order(settings)
     fig, axes = _grid(2, len(settings), title, min_width=MAIN_FIGURE_WIDTH)
     cmap = matplotlib.colormaps["tab10"]
+    hollow = 0
     for i, (score, name) in enumerate(
         (("final", "final return"), ("auc", "mean return over training"))
     ):
         for j, setting in enumerate(settings):
             ax = axes[i, j]
+            panel = s[s.setting == setting]
+            full_n = int(panel.groupby(["expansion", "model", "particles", "horizon"]).size().max())
             for k, (exp, model, p) in enumerate(rows):
                 est = _horizon_estimates(s, setting, agent, exp, model, p, score)
                 if est.empty or (est.horizon > 0).sum() == 0:
                     continue
                 label = ROW_LABEL[(exp, model)] + (f" P={p}" if p > 1 else "")
-                _errorbar(ax, est.horizon, est.estimate, label, color=cmap(k % 10))
+                hollow += _errorbar(
+                    ax, est.horizon, est.estimate, label, full_n=full_n, color=cmap(k % 10)
+                )
             _decorate(ax, [setting], "horizon H", name)
+    if hollow:
+        title += "; hollow: fewer seeds so far than the setting's other configurations"
+        fig.suptitle(textwrap.fill(title, width=int(fig.get_figwidth() * 13)), fontsize=9)
     fig.tight_layout()
     return fig
 
