@@ -247,6 +247,29 @@ def test_claim_cells_hold_the_hand_worked_statistics(worlds):
     assert four_auc.estimate == pytest.approx(5 / 8 * ((800 - 200) - (800 - 20)))
 
 
+def test_a_configuration_short_of_seeds_is_left_out_of_its_claims_n_and_cells(tmp_path):
+    """CE oracle and Retrace at H = 1 on five seeds, at H = 5 Retrace on one so far: claim 3
+    decides on the H = 1 cell alone, its n is that cell's 5 (not the 1 of the cell left out),
+    and its cells say one was left out."""
+    env = "inverted_pendulum"
+    add_group(tmp_path, RunSpec(env=env), lambda s: 500 + noise(s))
+    for h in (1, 5):
+        ce = RunSpec(env=env, expansion="critic", model="oracle", horizon=h)
+        add_group(tmp_path, ce, lambda s: 800 + noise(s))
+    add_group(tmp_path, RunSpec(env=env, expansion="retrace", horizon=1), lambda s: 790 + noise(s))
+    retrace5 = RunSpec(env=env, expansion="retrace", horizon=5)
+    add_group(tmp_path, retrace5, lambda s: 790 + noise(s), seeds=(0,))
+    res = data.load(tmp_path)
+    cells = claims.all_cells(data.per_run(res), res.metrics)
+    three = [c for c in cells if c.claim == 3 and c.score == "final return"]
+    assert sorted(c.estimate.n for c in three) == [1, 5]
+    row = claims.table(cells).set_index(["claim", "score"]).loc[(3, "final return")]
+    assert row.n == 5 and row.verdict == "supported"
+    assert row.cells == (
+        "1 support, 0 contradict on their own (Holm) of 1; 1 with fewer than 3 seeds left out"
+    )
+
+
 def test_particle_cells_at_h0_compare_with_the_run_the_curve_starts_from():
     plain, plain30 = ("ip", "sac", "none", "none", 1, 0), ("ip", "sac", "none", "none", 30, 0)
     ae10, ae10_h1 = ("ip", "sac", "actor", "oracle", 10, 0), ("ip", "sac", "actor", "oracle", 10, 1)

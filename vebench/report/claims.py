@@ -660,6 +660,11 @@ def _planned_text(needs: list[int | None]) -> str:
     return str(max(needs))
 
 
+def _is_timing(cell: Cell) -> bool:
+    """Claim 10's cells: one measurement per program, no comparison of seeds, no interval."""
+    return cell.comparison is None and not cell.estimate.has_interval
+
+
 def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
     """The claim's verdict and the pooled cell behind it. A claim of two halves (7, 8) pools
     each half on its own and needs both: supported when both are, contradicted when either is.
@@ -667,7 +672,7 @@ def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
     contradicted when in none, else mixed."""
     if not cells:
         return "not enough data", None
-    if all(c.comparison is None and not c.estimate.has_interval for c in cells):
+    if all(_is_timing(c) for c in cells):
         # Timings (claim 10): one measurement per program, no interval to pool.
         supported = sum(c.verdict == "supported" for c in cells)
         return (
@@ -695,11 +700,12 @@ def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
 
 def table(cells: list[Cell]) -> pd.DataFrame:
     """One row per claim and score: claim, statement, score, verdict (the pooled test), n (the
-    fewest seeds of a configuration used), cells (how many support / contradict on their own,
-    Holm), diverged (runs lost to divergence in those cells), seeds_for_power (the seeds per
-    configuration its pooled test would need to decide with 80% power, were the observed
-    effect and spreads true: `seeds_needed`), evidence (the pooled estimate) and reason (one
-    line)."""
+    fewest seeds of a configuration used), cells (how many support / contradict on their
+    own, Holm, of the cells with enough seeds; and how many were left out for fewer than
+    `MIN_SEEDS`, a configuration not yet run on all its seeds), diverged (runs lost to
+    divergence in those cells), seeds_for_power (the seeds per configuration its pooled test
+    would need to decide with 80% power, were the observed effect and spreads true:
+    `seeds_needed`), evidence (the pooled estimate) and reason (one line)."""
     rows = []
     for number, text in CLAIMS.items():
         scores = (
@@ -709,7 +715,14 @@ def table(cells: list[Cell]) -> pd.DataFrame:
             mine = [c for c in cells if c.claim == number and c.score == score]
             verdict, pool = claim_verdict(mine)
             support, contradict = holm_counts(mine)
-            n = min((c.estimate.n for c in mine), default=0)
+            short = [c for c in mine if c.estimate.n < MIN_SEEDS and not _is_timing(c)]
+            used = [c for c in mine if c not in short] or mine
+            n = min((c.estimate.n for c in used), default=0)
+            left_out = (
+                f"; {len(short)} with fewer than {MIN_SEEDS} seeds left out"
+                if short and used is not mine
+                else ""
+            )
             if pool is not None:
                 evidence = f"{pool.where}: {pool.statistic} = {pool.estimate.text(3)}"
             elif number == 10 and mine:
@@ -728,10 +741,10 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                     "verdict": verdict,
                     "n": n,
                     "cells": f"{support} support, {contradict} contradict on their own (Holm) of "
-                    f"{len(mine)}"
+                    f"{len(used)}{left_out}"
                     if mine
                     else "0",
-                    "diverged": sum(c.diverged for c in mine),
+                    "diverged": sum(c.diverged for c in used),
                     "seeds_for_power": planned,
                     "evidence": evidence,
                     "reason": reason(verdict, pool, mine) + (f"; {notes[0]}" if notes else ""),
