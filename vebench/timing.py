@@ -380,10 +380,10 @@ def preferred_first(frame: pd.DataFrame, file_column: str, first: tuple[str, ...
     column is version 1), then the quietest (the lowest host load per core; unrecorded last),
     then the latest file (`file_column`: stamped names sort in time). A caller keeps each
     configuration's first row."""
-    import numpy as np
-
     per_core = frame.host_load / frame.host_cores.where(frame.host_cores > 0)
-    keyed = frame.assign(_version=frame.get("estimator", 1), _per_core=per_core.fillna(np.inf))
+    keyed = frame.assign(
+        _version=frame.get("estimator", 1), _per_core=per_core.fillna(float("inf"))
+    )
     order = [*first, "_version", "_per_core", file_column]
     ascending = [True] * len(first) + [False, True, False]
     ordered = keyed.sort_values(order, ascending=ascending, kind="stable")

@@ -715,14 +715,14 @@ def table(cells: list[Cell]) -> pd.DataFrame:
             mine = [c for c in cells if c.claim == number and c.score == score]
             verdict, pool = claim_verdict(mine)
             support, contradict = holm_counts(mine)
-            short = [c for c in mine if c.estimate.n < MIN_SEEDS and not _is_timing(c)]
-            used = [c for c in mine if c not in short] or mine
-            n = min((c.estimate.n for c in used), default=0)
+            decided = [c for c in mine if c.estimate.n >= MIN_SEEDS or _is_timing(c)]
+            short = len(mine) - len(decided)
+            # With no cell of enough seeds the verdict says "too few seeds"; n is theirs then.
+            used = decided or mine
             left_out = (
-                f"; {len(short)} with fewer than {MIN_SEEDS} seeds left out"
-                if short and used is not mine
-                else ""
+                f"; {short} with fewer than {MIN_SEEDS} seeds left out" if short and decided else ""
             )
+            n = min((c.estimate.n for c in used), default=0)
             if pool is not None:
                 evidence = f"{pool.where}: {pool.statistic} = {pool.estimate.text(3)}"
             elif number == 10 and mine:

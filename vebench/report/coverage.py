@@ -8,11 +8,11 @@ report reads the same on every machine; a suite that is not packaged is read fro
 when its row is complete or diverged (a diverged run is a result); failed runs are to run.
 
 `hours_done` is the sum of the recorded groups' training walls (`group_wall`: a group trained a
-seed at a time took the sum of its programs' walls). The hours still to
-run are, for a group measured by `vebench time`, its estimated training time there (the median
-over its measurements; `timed` counts these groups), and otherwise estimated from the recorded
-walls (`wall_estimates`): per method and setting (a group's spec without its H), a straight line
-in H through the walls of its recorded groups, which is how a group's cost grows (`vebench
+seed at a time took the sum of its programs' walls). The hours still to run are, for a group
+measured by `vebench time`, its estimated training time there (the median over its
+measurements; `timed` counts these groups), and otherwise estimated from the recorded walls
+(`wall_estimates`): per method and setting (a group's spec without its H), a straight line in H
+through the walls of its recorded groups, which is how a group's cost grows (`vebench
 time-table`). A method with fewer than two recorded horizons has no line, and the table counts
 its unmeasured groups as unestimated rather than guess them from another method.
 """
@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from vebench import suite as suites
-from vebench.report.data import training_seconds
+from vebench.report.data import PROGRAM, seeds_per_program, training_seconds
 from vebench.spec import RunSpec
 from vebench.timing import config_id, preferred_first
 
@@ -83,7 +83,7 @@ def compact(labels: list[str]) -> str:
 
 def walls_of(runs: pd.DataFrame) -> dict[str, tuple[tuple[str, str], float]]:
     """run_id -> (its program, the seconds that program's training took), for the recorded runs.
-    A program is named by its (started_at, program_seeds): the runs trained together share it.
+    A program is named by its `data.PROGRAM` columns, which the runs trained together share.
     The seconds are the program's wall, or for a run resumed from a checkpoint (whose wall is its
     last program's) its last compile plus its phases summed over the programs
     (`data.training_seconds`)."""
@@ -91,7 +91,7 @@ def walls_of(runs: pd.DataFrame) -> dict[str, tuple[tuple[str, str], float]]:
     resumed = ok.resumed_from_interval.fillna(0) > 0
     phases = training_seconds(ok) + ok.compile_s.astype(float).fillna(0.0)
     seconds = ok.wall_s.astype(float).where(~resumed, phases)
-    programs = zip(ok.started_at.astype(str), ok.program_seeds.astype(str), strict=True)
+    programs = zip(*(ok[column].astype(str) for column in PROGRAM), strict=True)
     return {
         str(r): (program, float(s))
         for r, program, s in zip(ok.run_id, programs, seconds, strict=True)
@@ -117,7 +117,7 @@ def method_key(group) -> RunSpec:
     return dataclasses.replace(group.spec, horizon=-1)
 
 
-def wall_estimates(groups, walls: dict[str, float]) -> dict[RunSpec, tuple[float, float]]:
+def wall_estimates(groups, walls: dict) -> dict[RunSpec, tuple[float, float]]:
     """Per method and setting (`method_key`): (a, b) of the least-squares line wall = a + b H
     through its recorded groups' walls, where it has two or more horizons.
 
@@ -144,7 +144,7 @@ def timed_seconds(timings: pd.DataFrame | None) -> dict[tuple[str, int], float]:
     among equals), as the time table takes it (`timetable.timed`)."""
     if timings is None or timings.empty:
         return {}
-    seeds = timings.program_seeds.astype(str).str.count(",") + 1
+    seeds = seeds_per_program(timings.program_seeds)
     quietest = preferred_first(timings.assign(seeds=seeds), "timings_file").drop_duplicates(
         ["config_id", "seeds"]
     )
@@ -169,7 +169,7 @@ def _estimate(group, lines: dict[RunSpec, tuple[float, float]]) -> float | None:
 
 def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed) -> list[dict]:
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
-    hours the recorded groups took (`walls_of`), the groups still to run and the hours they
+    hours the recorded groups took (`group_wall`), the groups still to run and the hours they
     would take (`timed_seconds`, else `wall_estimates`)."""
     by_env: dict[str, list] = {}
     for group in scale.groups:

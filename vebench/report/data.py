@@ -44,6 +44,9 @@ OPTIONAL_COLUMNS = {
     "resumed_from_interval": 0,  # runs from before mid-run checkpoints were never resumed
     "host_cores": np.nan,
 }
+# The columns that name the program that trained a run: the runs of one vmapped program share
+# them (a group trained a seed at a time with `--seeds` is one program per seed).
+PROGRAM = ["started_at", "program_seeds"]
 # A run's phases, each summed over the programs that trained it (a resumed run's restored from
 # its checkpoint); the split phases of `profile_phases` are parts of train_s and not listed.
 PHASES = ("prefill_s", "train_s", "evaluate_s", "target_variance_s")
@@ -272,6 +275,11 @@ def scores(steps: np.ndarray, returns: np.ndarray, budget_end: float | None) -> 
     if budget_end is not None and np.isfinite(budget_end) and budget_end > steps[-1]:
         steps, returns = np.append(steps, budget_end), np.append(returns, returns[-1])
     return {"final": float(returns[-1]), "auc": area_under_curve(steps, returns)}
+
+
+def seeds_per_program(program_seeds: pd.Series) -> pd.Series:
+    """'0,1,2' -> 3: how many seeds the program that trained each run trained."""
+    return program_seeds.astype(str).str.count(",") + 1
 
 
 def training_seconds(runs: pd.DataFrame) -> pd.Series:

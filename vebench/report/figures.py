@@ -267,21 +267,22 @@ def horizon_summary(summary: pd.DataFrame, agent: str):
     settings = in_paper_order(settings)
     fig, axes = _grid(2, len(settings), title, min_width=MAIN_FIGURE_WIDTH)
     cmap = matplotlib.colormaps["tab10"]
+    # A setting's seeds per configuration: the most any of its configurations has so far.
+    configs = s.groupby(["setting", "expansion", "model", "particles", "horizon"]).size()
+    full_n = configs.groupby(level="setting").max()
     hollow = 0
     for i, (score, name) in enumerate(
         (("final", "final return"), ("auc", "mean return over training"))
     ):
         for j, setting in enumerate(settings):
             ax = axes[i, j]
-            panel = s[s.setting == setting]
-            full_n = int(panel.groupby(["expansion", "model", "particles", "horizon"]).size().max())
             for k, (exp, model, p) in enumerate(rows):
                 est = _horizon_estimates(s, setting, agent, exp, model, p, score)
                 if est.empty or (est.horizon > 0).sum() == 0:
                     continue
                 label = ROW_LABEL[(exp, model)] + (f" P={p}" if p > 1 else "")
                 hollow += _errorbar(
-                    ax, est.horizon, est.estimate, label, full_n=full_n, color=cmap(k % 10)
+                    ax, est.horizon, est.estimate, label, full_n=full_n[setting], color=cmap(k % 10)
                 )
             _decorate(ax, [setting], "horizon H", name)
     if hollow:

@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from vebench import timing
-from vebench.report.data import EXPANSION_SHORT, in_paper_order
+from vebench.report.data import EXPANSION_SHORT, PROGRAM, in_paper_order, seeds_per_program
 from vebench.report.markdown import markdown_table
 
 # The paper's rows: its table reports SAC with oracle dynamics (and model-free Retrace).
@@ -89,13 +89,10 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
         if column not in s:
             s[column] = np.nan
     config = ["setting", "env", "agent", "expansion", "model", "particles", "horizon"]
-    config += ["seeds_per_program"]
-    programs = s.drop_duplicates(config[:-1] + ["started_at", "program_seeds"])
-    programs = programs.assign(
-        seeds_per_program=[len(str(p).split(",")) for p in programs.program_seeds]
-    )
+    programs = s.drop_duplicates(config + PROGRAM)
+    programs = programs.assign(seeds_per_program=seeds_per_program(programs.program_seeds))
     cells = (
-        programs.groupby(config)
+        programs.groupby(config + ["seeds_per_program"])
         .agg(
             seconds=("train_s", "median"),
             programs=("train_s", "size"),
@@ -116,14 +113,15 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
         methods.setdefault((r.setting, r.agent, r.particles), set()).add((r.expansion, r.model))
     rows = []
     for _, c in cells.iterrows():
-        key = (c.setting, c.agent, c.particles, c.seeds_per_program)
+        where = (c.setting, c.agent, c.particles)
+        key = (*where, c.seeds_per_program)
         h0 = plain.get(key, np.nan)
         # The plain H = 0 run is the H = 0 cell of every method row beside it (its own row
         # when there is none).
         targets = (
             [(c.expansion, c.model)]
             if c.expansion != "none"
-            else sorted(methods.get(key[:3], {("none", "none")}))
+            else sorted(methods.get(where, {("none", "none")}))
         )
         for exp, model in targets:
             if not np.isfinite(h0) and exp != "none":
@@ -204,8 +202,7 @@ def timing_check(timed_table: pd.DataFrame, walls_table: pd.DataFrame) -> pd.Dat
     their ratio wall / timed and each one's host load; the plain H = 0 cell once per setting,
     agent and particles (`measured` repeats it in every method's row)."""
     columns = ["setting", "method", "horizon", "seeds_per_program", "timed_s", "wall_s"]
-    columns += ["wall_over_timed"]
-    columns += ["timed_host_load", "wall_host_load", "device"]
+    columns += ["wall_over_timed", "timed_host_load", "wall_host_load", "device"]
     if timed_table.empty or walls_table.empty:
         return pd.DataFrame(columns=columns)
     keys = ["setting", "method", "horizon", "seeds_per_program", "device"]
