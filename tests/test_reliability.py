@@ -8,6 +8,7 @@ through `results.write_run`."""
 import errno
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -194,7 +195,11 @@ def test_the_record_vouches_for_its_metrics_file(tmp_path):
 
 
 # ----- signals, usage errors, the installed package --------------------------------------------
-def test_sigterm_interrupts_train_like_sigint(tmp_path):
+def test_sigterm_interrupts_train_like_sigint_and_does_not_wait_for_the_next_interval(tmp_path):
+    """SIGTERM after the first interval: exit 143 with the interrupted line, nothing recorded,
+    and at once. The runner dispatches the next interval before it reports the last one, and an
+    interpreter that exits with a program in flight waits for it (44 s here before the fix, with
+    intervals of 38 s)."""
     proc = subprocess.Popen(
         [
             str(VEBENCH),
@@ -204,7 +209,7 @@ def test_sigterm_interrupts_train_like_sigint(tmp_path):
             "--steps",
             "40000",
             "--evals",
-            "40",
+            "8",
             "--out",
             str(tmp_path / "out"),
             "--cache-dir",
@@ -214,16 +219,54 @@ def test_sigterm_interrupts_train_like_sigint(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    deadline = time.monotonic() + 300
+    deadline = time.monotonic() + 600
     line = ""
-    while "interval 1/40" not in line and time.monotonic() < deadline:
+    while "interval 1/8" not in line and time.monotonic() < deadline:
         line = proc.stderr.readline()
         assert line or proc.poll() is None, "train ended before its first interval"
+    interval_s = float(line.rsplit(",", 1)[1].strip().rstrip("s"))
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
+    sent = time.monotonic()
+    _, err = proc.communicate(timeout=600)
+    took = time.monotonic() - sent
     assert proc.returncode == 143, err
     assert "interrupted (SIGTERM)" in err and "run the same command again" in err
     assert not (tmp_path / "out" / "runs").exists()
+    assert took < max(interval_s / 3, 1.0), (took, interval_s)
+
+
+SPIN_FOREVER = """
+import jax, jax.numpy as jnp
+from vebench import interrupts
+interrupts.install("what was kept")
+x = jnp.zeros(1)
+spin = jax.jit(lambda x: jax.lax.while_loop(lambda v: v[0] >= 0, lambda v: v + 1.0, x))
+spin = spin.lower(x).compile()
+print("compiled", flush=True)
+spin(x).block_until_ready()  # on the CPU the call itself may run the program
+"""
+
+
+@pytest.mark.parametrize("sig,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_ends_a_process_whose_main_thread_waits_on_a_program(sig, status):
+    """The main thread blocked in a program that never returns (Python would run the signal's
+    handler only after it): the watcher prints the line and ends the process after its grace."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SPIN_FOREVER],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 300)
+        assert ready and proc.stdout.readline() == "compiled\n", "the program did not compile"
+        time.sleep(1.0)  # the program is running: nothing else is left for the main thread
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == status, err
+    assert err.strip().endswith(f"interrupted ({sig.name}): what was kept"), err
 
 
 @pytest.mark.parametrize(

@@ -525,6 +525,38 @@ def test_a_configuration_short_of_its_studys_seeds_is_drawn_hollow(tmp_path):
     assert "hollow" not in fig.texts[0].get_text()
 
 
+def test_a_line_is_dotted_across_horizons_it_was_not_run_at(tmp_path):
+    """CE oracle at H = 1, 5 and 10, AE oracle at H = 10 only so far: AE's join from H = 0 to
+    H = 10 passes horizons the panel has (1, 5) that AE has not been run at, so it is dotted and
+    the title says why; CE's joins are solid. Once AE has H = 1 and 5 too, nothing is dotted."""
+    env = "inverted_pendulum"
+    add_group(tmp_path, RunSpec(env=env), lambda s: 500 + noise(s))
+    for h in (1, 5, 10):
+        spec = RunSpec(env=env, expansion="critic", model="oracle", horizon=h)
+        add_group(tmp_path, spec, lambda s: 600 + noise(s))
+    ae = RunSpec(env=env, expansion="actor", model="oracle", horizon=10)
+    add_group(tmp_path, ae, lambda s: 700 + noise(s))
+
+    def joins(fig):
+        """(x data, line style) of every join of the top-left panel (lines without markers)."""
+        ax = fig.axes[0]
+        return sorted(
+            (tuple(line.get_xdata()), line.get_linestyle())
+            for line in ax.lines
+            if line.get_marker() in ("None", "", None) and len(line.get_xdata()) == 2
+        )
+
+    fig = figures.horizon_summary(data.per_run(data.load(tmp_path)), "sac")
+    # Two lines with H = 0 shared: CE 0-1, 1-5, 5-10 solid; AE 0-10 dotted.
+    assert joins(fig) == [((0, 1), "-"), ((0, 10), ":"), ((1, 5), "-"), ((5, 10), "-")]
+    assert "dotted: across horizons not run yet" in " ".join(fig.texts[0].get_text().split())
+    for h in (1, 5):
+        add_group(tmp_path, dataclasses.replace(ae, horizon=h), lambda s: 700 + noise(s))
+    fig = figures.horizon_summary(data.per_run(data.load(tmp_path)), "sac")
+    assert all(style == "-" for _, style in joins(fig)) and len(joins(fig)) == 6
+    assert "dotted" not in fig.texts[0].get_text()
+
+
 def test_time_table_shows_the_measured_times_and_ratios(worlds):
     table = timetable.with_paper(timetable.measured(data.per_run(worlds["holds"])))
     row = table[(table.method == "SAC-CE (oracle)") & (table.horizon == 5)].iloc[0]

@@ -7,7 +7,6 @@ before anything is written.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -16,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from vebench import outputs
+from vebench import interrupts, outputs
 from vebench.spec import RunSpec, SpecError, parse_seeds
 
 app = typer.Typer(
@@ -46,25 +45,10 @@ def check_output(path: Path, option: str, needed_bytes: int = 0, file: bool = Fa
         fail(str(exc))
 
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, handled as SIGINT is (batch schedulers and scripts send it)."""
-
-
-def _raise_terminated(signum, frame) -> None:
-    raise Terminated()
-
-
-def on_sigterm_interrupt() -> None:
-    """Make SIGTERM interrupt like Ctrl-C; a process started without job control may also
-    ignore SIGINT, so SIGTERM is the signal a script or scheduler can rely on."""
-    signal.signal(signal.SIGTERM, _raise_terminated)
-
-
 def interrupted(exc: KeyboardInterrupt, what: str) -> None:
-    """The one line for an interrupted command, and its exit status (130 SIGINT, 143 SIGTERM)."""
-    signame = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
-    typer.echo(f"interrupted ({signame}): {what}", err=True)
-    raise typer.Exit(143 if isinstance(exc, Terminated) else 130)
+    """The one line for an interrupted command, and its exit status (130 SIGINT, 143 SIGTERM),
+    without waiting for a compiled program still in flight (`vebench.interrupts`)."""
+    interrupts.exit_interrupted(interrupts.signal_of(exc), what)
 
 
 def write_failed(exc: OSError) -> None:
@@ -170,15 +154,13 @@ def train_cli(
         f"({spec.variant}, {spec.backend}) for {spec.steps} steps, seeds {seed_list}",
         err=True,
     )
-    on_sigterm_interrupt()
+    kept = f"nothing of this run was recorded in {out}; run the same command again to train it"
+    interrupts.install(kept)
     started = process_age_s()
     try:
         rows = train_and_record(spec, seed_list, out, progress)
     except KeyboardInterrupt as exc:
-        interrupted(
-            exc,
-            f"nothing of this run was recorded in {out}; run the same command again to train it",
-        )
+        interrupted(exc, kept)
     except outputs.WriteError as exc:
         write_failed(exc)
     for row in rows:
@@ -350,7 +332,8 @@ def run_cli(
     enable_compilation_cache(cache_dir)
     echo = lambda line: typer.echo(line, err=True)  # noqa: E731
     jobs = runner.default_jobs(plans) if jobs is None else jobs
-    on_sigterm_interrupt()
+    kept = "the runs written so far are kept; run the same command again to resume"
+    interrupts.install(kept)
     try:
         summary = runner.run_scale(
             chosen,
@@ -363,7 +346,7 @@ def run_cli(
             suite_source=source,
         )
     except KeyboardInterrupt as exc:
-        interrupted(exc, "the runs written so far are kept; run the same command again to resume")
+        interrupted(exc, kept)
     except outputs.WriteError as exc:
         write_failed(exc)
     typer.echo(f"summary: {summary.line()}; results: {out / 'runs.csv'} and {out / 'metrics.csv'}")
@@ -438,11 +421,12 @@ def _submit(scale, out: Path, source: str, given: dict) -> None:
         typer.echo(f"status: vebench status {out}")
         return
     jobs = sub.submitted + [(g, jid) for g, jid, _ in sub.queued]
-    on_sigterm_interrupt()
+    kept = f"the jobs go on in Slurm; see them with `vebench status {out}`"
+    interrupts.install(kept)
     try:
         final = slurm.wait(jobs, echo)
     except KeyboardInterrupt as exc:
-        interrupted(exc, f"the jobs go on in Slurm; see them with `vebench status {out}`")
+        interrupted(exc, kept)
     from vebench import results, runner
 
     plans = runner.plan(scale, out, results.read_store(out))
@@ -641,13 +625,14 @@ def time_cli(
     on_round = lambda timers, r: timing.write_timings(  # noqa: E731
         path, timers, tags, prov, measured_at
     )
-    on_sigterm_interrupt()
+    kept = "the rounds finished so far are in the timings file"
+    interrupts.install(kept)
     try:
         timers = timing.measure(
             list(chosen.groups), echo, rounds=rounds, burst_s=burst, on_round=on_round
         )
     except KeyboardInterrupt as exc:
-        interrupted(exc, "the rounds finished so far are in the timings file")
+        interrupted(exc, kept)
     except timing.MapLimitError as exc:
         fail(str(exc))
     except outputs.WriteError as exc:

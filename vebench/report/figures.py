@@ -10,6 +10,7 @@ horizons share one sequential colour scale (viridis) across a figure.
 from __future__ import annotations
 
 import textwrap
+from dataclasses import dataclass
 
 import matplotlib
 import numpy as np
@@ -46,8 +47,12 @@ def _grid(rows: int, cols: int, title: str, min_width: float = 0.0):
     width = max(PANEL[0] * cols, min_width)
     fig = Figure(figsize=(width, PANEL[1] * rows + 0.6))
     axes = fig.subplots(rows, cols, squeeze=False)
-    fig.suptitle(textwrap.fill(title, width=int(width * 13)), fontsize=9)
+    _title(fig, title)
     return fig, axes
+
+
+def _title(fig, title: str) -> None:
+    fig.suptitle(textwrap.fill(title, width=int(fig.get_figwidth() * 13)), fontsize=9)
 
 
 def _decorate(
@@ -196,19 +201,54 @@ def _horizon_estimates(
     return pd.DataFrame(rows)
 
 
-def _errorbar(ax, xs, estimates, label, full_n: int = 0, **style) -> int:
-    """Points with their intervals; a point of fewer than `full_n` seeds (a configuration not
-    yet run on all the seeds of its study) is drawn hollow. Returns how many were."""
+@dataclass
+class Drawn:
+    """What `_errorbar` drew that a figure's title must explain."""
+
+    hollow: int = 0  # points of fewer seeds than their study's other configurations
+    dotted: int = 0  # joins across horizons of the panel this line was not run at
+
+    def __iadd__(self, other: Drawn) -> Drawn:
+        self.hollow += other.hollow
+        self.dotted += other.dotted
+        return self
+
+    def notes(self) -> str:
+        """The title's explanation of hollow points and dotted joins, '' when there are none."""
+        return (
+            "; hollow: fewer seeds so far than the setting's other configurations"
+            if self.hollow
+            else ""
+        ) + ("; dotted: across horizons not run yet for that line" if self.dotted else "")
+
+
+def _errorbar(ax, xs, estimates, label, full_n: int = 0, grid=(), **style) -> Drawn:
+    """Points with their intervals, in order of x; a point of fewer than `full_n` seeds (a
+    configuration not yet run on all the seeds of its study) is drawn hollow. Consecutive
+    points are joined by a solid line, or a dotted one where `grid` (the horizons run for any
+    line of the panel) holds horizons between them: a straight line there would read as
+    measured."""
+    order = np.argsort(np.asarray(xs))
+    estimates = list(estimates)
+    xs, estimates = np.asarray(xs)[order], [estimates[i] for i in order]
     values = np.array([e.value for e in estimates])
     lo = np.array([e.value - e.lo if e.has_interval else 0.0 for e in estimates])
     hi = np.array([e.hi - e.value if e.has_interval else 0.0 for e in estimates])
-    bars = ax.errorbar(xs, values, yerr=[lo, hi], label=label, capsize=2, marker="o", ms=3, **style)
+    bars = ax.errorbar(
+        xs, values, yerr=[lo, hi], label=label, capsize=2, marker="o", ms=3, ls="none", **style
+    )
+    color = bars.lines[0].get_color()
+    grid = np.asarray(grid)
+    drawn = Drawn()
+    for i in range(len(xs) - 1):
+        skips = bool(((grid > xs[i]) & (grid < xs[i + 1])).any())
+        drawn.dotted += skips
+        ax.plot(xs[i : i + 2], values[i : i + 2], color=color, lw=1.5, ls=":" if skips else "-")
     partial = np.array([e.n < full_n for e in estimates], bool)
     if partial.any():
-        color = bars.lines[0].get_color()
-        xs_partial = np.asarray(xs)[partial]
-        ax.plot(xs_partial, values[partial], "o", ms=3, mfc="white", mec=color, zorder=3)
-    return int(partial.sum())
+        ax.plot(xs[partial], values[partial], "o", ms=3, mfc="white", mec=color, zorder=3)
+    drawn.hollow = int(partial.sum())
+    return drawn
 
 
 # field -> (its values in a title, the figure's name) of each ablation figure.
@@ -270,24 +310,31 @@ def horizon_summary(summary: pd.DataFrame, agent: str):
     # A setting's seeds per configuration: the most any of its configurations has so far.
     configs = s.groupby(["setting", "expansion", "model", "particles", "horizon"]).size()
     full_n = configs.groupby(level="setting").max()
-    hollow = 0
+    drawn = Drawn()
     for i, (score, name) in enumerate(
         (("final", "final return"), ("auc", "mean return over training"))
     ):
         for j, setting in enumerate(settings):
             ax = axes[i, j]
+            grid = s[s.setting == setting].horizon.unique()
             for k, (exp, model, p) in enumerate(rows):
                 est = _horizon_estimates(s, setting, agent, exp, model, p, score)
                 if est.empty or (est.horizon > 0).sum() == 0:
                     continue
                 label = ROW_LABEL[(exp, model)] + (f" P={p}" if p > 1 else "")
-                hollow += _errorbar(
-                    ax, est.horizon, est.estimate, label, full_n=full_n[setting], color=cmap(k % 10)
+                drawn += _errorbar(
+                    ax,
+                    est.horizon,
+                    est.estimate,
+                    label,
+                    full_n=full_n[setting],
+                    grid=grid,
+                    color=cmap(k % 10),
                 )
             _decorate(ax, [setting], "horizon H", name)
-    if hollow:
-        title += "; hollow: fewer seeds so far than the setting's other configurations"
-        fig.suptitle(textwrap.fill(title, width=int(fig.get_figwidth() * 13)), fontsize=9)
+    if drawn.notes():
+        title += drawn.notes()
+        _title(fig, title)
     fig.tight_layout()
     return fig
 
@@ -315,17 +362,25 @@ def oracle_vs_learned(summary: pd.DataFrame):
         return None
     df = pd.DataFrame(lines)
     settings = in_paper_order(df.setting.unique())
-    fig, axes = _grid(
-        1,
-        len(settings),
-        "oracle minus learned model, final return at equal H (IQM difference, 95% bootstrap CI)",
-    )
+    title = "oracle minus learned model, final return at equal H (IQM difference, 95% bootstrap CI)"
+    fig, axes = _grid(1, len(settings), title)
+    drawn = Drawn()
     for j, setting in enumerate(settings):
         ax = axes[0, j]
-        for k, (line, g) in enumerate(df[df.setting == setting].groupby("line")):
-            _errorbar(ax, g.horizon, g.estimate, line, color=matplotlib.colormaps["tab10"](k % 10))
+        panel = df[df.setting == setting]
+        for k, (line, g) in enumerate(panel.groupby("line")):
+            drawn += _errorbar(
+                ax,
+                g.horizon,
+                g.estimate,
+                line,
+                grid=panel.horizon.unique(),
+                color=matplotlib.colormaps["tab10"](k % 10),
+            )
         _decorate(ax, [setting], "horizon H", "oracle - learned")
         ax.axhline(0.0, color="grey", lw=0.8)
+    if drawn.notes():
+        _title(fig, title + drawn.notes())
     fig.tight_layout()
     return fig
 
@@ -489,24 +544,29 @@ def ablation(summary: pd.DataFrame, field: str):
             ]
     if not panels:
         return None
-    fig, axes = _grid(
-        1,
-        len(panels),
+    title = (
         f"{ABLATION_FIGURE[field][1].replace('-', ' ')}: final return against H (IQM, 95% "
-        "bootstrap CI)",
+        "bootstrap CI)"
     )
+    fig, axes = _grid(1, len(panels), title)
+    drawn = Drawn()
     for j, (g, agent, exp, model, p) in enumerate(panels):
         ax = axes[0, j]
         values = sorted(g[field].unique())
         cmap = matplotlib.colormaps["plasma"]
-        for k, v in enumerate(values):
-            est = _horizon_estimates(g[g[field] == v], None, agent, exp, model, p, "final")
+        estimates = {
+            v: _horizon_estimates(g[g[field] == v], None, agent, exp, model, p, "final")
+            for v in values
+        }
+        grid = np.unique(np.concatenate([e.horizon.to_numpy() for e in estimates.values()]))
+        for k, (v, est) in enumerate(estimates.items()):
             if not est.empty:
-                _errorbar(
+                drawn += _errorbar(
                     ax,
                     est.horizon,
                     est.estimate,
                     f"{field}={v}",
+                    grid=grid,
                     color=cmap(0.85 * k / max(len(values) - 1, 1)),
                 )
         _decorate(
@@ -515,5 +575,7 @@ def ablation(summary: pd.DataFrame, field: str):
             "horizon H",
             "final return",
         )
+    if drawn.notes():
+        _title(fig, title + drawn.notes())
     fig.tight_layout()
     return fig

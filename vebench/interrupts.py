@@ -1,0 +1,82 @@
+"""Ctrl-C and SIGTERM end a command within seconds, even while a compiled program runs.
+
+Python runs a signal's handler in the main thread between two bytecodes. A signal that arrives
+while the main thread waits on an XLA program (one training interval: a minute on this CPU at
+the cpu scale, more at the paper's budgets) is acted on only when that program returns, and an
+interpreter that exits with a program still in flight waits for it as well: before this module,
+`vebench run` printed its interrupted line and went on computing for minutes.
+
+`install` points CPython's wakeup fd at a pipe: its C-level handler writes the signal's number
+there at once, from whichever thread the kernel chose, and a watcher thread reading the pipe
+starts a grace period. Within it the main thread unwinds as usual (claims released, the line
+printed by `exit_interrupted`); a main thread still blocked at its end is not waited for: the
+watcher prints the line and ends the process. Either way the process ends with `os._exit`, as
+a SIGKILL would end it, and that is safe by design: every store write is a rename of a complete
+file, a checkpoint counts only once orbax has committed it, and a group's claim is a flock the
+kernel releases.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+import threading
+
+GRACE_S = 3.0  # the main thread's time to unwind before the watcher ends the process
+EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+_once = threading.Lock()  # the interrupted line is printed once, by whichever path is first
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as Ctrl-C's KeyboardInterrupt is (batch schedulers
+    and scripts send it; a process started without job control may also ignore SIGINT)."""
+
+
+def _raise_terminated(signum, frame) -> None:
+    raise Terminated()
+
+
+def signal_of(exc: KeyboardInterrupt) -> signal.Signals:
+    return signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT
+
+
+def exit_interrupted(sig: signal.Signals, what: str) -> None:
+    """Print `interrupted (SIGNAME): what` on stderr and end the process with 130 (SIGINT) or
+    143 (SIGTERM) without waiting for programs still in flight. Never returns."""
+    if _once.acquire(blocking=False):
+        line = f"interrupted ({sig.name}): {what}\n".encode()
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        with contextlib.suppress(OSError):
+            os.write(2, line)  # not sys.stderr: the main thread may hold its lock
+        os._exit(EXIT_STATUS[sig])
+    threading.Event().wait()  # the other path is printing the line and ending the process
+
+
+def _watch(read_fd: int, what: str) -> None:
+    while True:
+        try:
+            data = os.read(read_fd, 64)
+        except OSError:
+            return
+        if not data:
+            return
+        for number in data:
+            if number in EXIT_STATUS:
+                threading.Event().wait(GRACE_S)
+                exit_interrupted(signal.Signals(number), what)
+
+
+def install(what: str) -> None:
+    """From the main thread, before a command's long work: SIGTERM raises `Terminated` as
+    Ctrl-C raises KeyboardInterrupt, and both end the process within `GRACE_S` even if the
+    main thread is blocked; `what` ends the interrupted line (what was kept, how to go on)."""
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)  # set_wakeup_fd needs it; a full pipe only drops bytes
+    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    threading.Thread(target=_watch, args=(read_fd, what), daemon=True, name="interrupts").start()
