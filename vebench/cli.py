@@ -283,7 +283,11 @@ def run_cli(
     ] = 64,
     time_limit: Annotated[int, typer.Option(help="slurm: minutes per job before requeue")] = 1440,
     signal_delay: Annotated[
-        int, typer.Option(help="slurm: seconds before the limit the job checkpoints")
+        int,
+        typer.Option(
+            help="slurm: seconds before the limit the job is told to checkpoint (more than one "
+            "training interval: it saves once the interval in flight returns)"
+        ),
     ] = 90,
     wait: Annotated[
         bool, typer.Option("--wait", help="slurm: wait for the jobs, then print the summary")

@@ -7,7 +7,9 @@ store submitted (DIR/.work/<key>/slurm.json, checked with `squeue` and `sacct`).
 runs, Slurm jobs and other people's runs can fill one store together.
 
 Pre-emption and time limits: submitit asks Slurm for SIGUSR2 `signal_delay_s` before the
-limit (and Slurm sends it on pre-emption). The job then saves its newest training state
+limit (and Slurm sends it on pre-emption). Once the training interval in flight returns
+(submitit's handler is Python's, run only between two bytecodes: `signal_delay_s` must exceed
+an interval's time) the job saves its newest training state
 (`vebench.checkpoint.save_active`) and submitit requeues it; the requeued job resumes from the
 checkpoint, and its runs equal those of an uninterrupted job. `scancel` (SIGTERM, then
 SIGKILL) ends a job without a final checkpoint: the group resumes from its last periodic one
