@@ -239,18 +239,27 @@ SPIN_FOREVER = """
 import jax, jax.numpy as jnp
 from vebench import interrupts
 interrupts.install("what was kept")
-x = jnp.zeros(1)
-spin = jax.jit(lambda x: jax.lax.while_loop(lambda v: v[0] >= 0, lambda v: v + 1.0, x))
-spin = spin.lower(x).compile()
-print("compiled", flush=True)
-spin(x).block_until_ready()  # on the CPU the call itself may run the program
+
+
+def announce():  # runs on XLA's thread, while the main thread waits on the program
+    print("running", flush=True)
+
+
+def body(v):
+    jax.lax.cond(v[0] == 0.0, lambda: jax.debug.callback(announce), lambda: None)
+    return v + 1.0
+
+
+spin = jax.jit(lambda x: jax.lax.while_loop(lambda v: v[0] >= 0, body, x))
+spin(jnp.zeros(1)).block_until_ready()
 """
 
 
 @pytest.mark.parametrize("sig,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_a_signal_ends_a_process_whose_main_thread_waits_on_a_program(sig, status):
     """The main thread blocked in a program that never returns (Python would run the signal's
-    handler only after it): the watcher prints the line and ends the process after its grace."""
+    handler only after it): the watcher prints the line and ends the process after its grace.
+    The signal is sent once the program itself says it runs, so it cannot land in Python."""
     proc = subprocess.Popen(
         [sys.executable, "-c", SPIN_FOREVER],
         stdout=subprocess.PIPE,
@@ -259,8 +268,7 @@ def test_a_signal_ends_a_process_whose_main_thread_waits_on_a_program(sig, statu
     )
     try:
         ready, _, _ = select.select([proc.stdout], [], [], 300)
-        assert ready and proc.stdout.readline() == "compiled\n", "the program did not compile"
-        time.sleep(1.0)  # the program is running: nothing else is left for the main thread
+        assert ready and proc.stdout.readline() == "running\n", "the program did not start"
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
