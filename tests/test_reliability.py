@@ -259,16 +259,21 @@ spin(jnp.zeros(1)).block_until_ready()
 def test_a_signal_ends_a_process_whose_main_thread_waits_on_a_program(sig, status):
     """The main thread blocked in a program that never returns (Python would run the signal's
     handler only after it): the watcher prints the line and ends the process after its grace.
-    The signal is sent once the program itself says it runs, so it cannot land in Python."""
+    The signal is sent once the program itself says it runs (and its callback has returned), so
+    it cannot land in Python. The
+    child starts with SIGINT at its default: a process started in the background by a script
+    (`cmd &`) inherits SIGINT ignored, and Python then installs no handler for it."""
     proc = subprocess.Popen(
         [sys.executable, "-c", SPIN_FOREVER],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         ready, _, _ = select.select([proc.stdout], [], [], 300)
         assert ready and proc.stdout.readline() == "running\n", "the program did not start"
+        time.sleep(2.0)  # the callback returns: the main thread is back inside the program
         proc.send_signal(sig)
         _, err = proc.communicate(timeout=60)
     finally:
