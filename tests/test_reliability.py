@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from vebench import results, runner
+from vebench import interrupts, results, runner
 from vebench import suite as suites
 from vebench.cli import app
 from vebench.spec import RunSpec, run_id
@@ -232,7 +232,9 @@ def test_sigterm_interrupts_train_like_sigint_and_does_not_wait_for_the_next_int
     assert proc.returncode == 143, err
     assert "interrupted (SIGTERM)" in err and "run the same command again" in err
     assert not (tmp_path / "out" / "runs").exists()
-    assert took < max(interval_s / 3, 1.0), (took, interval_s)
+    # At once: the main thread's own path (well under a second), or the watcher's after its
+    # grace when the signal found the main thread inside the interval's program.
+    assert took < max(interval_s / 3, interrupts.GRACE_S + 2.0), (took, interval_s)
 
 
 SPIN_FOREVER = """
