@@ -45,12 +45,6 @@ def check_output(path: Path, option: str, needed_bytes: int = 0, file: bool = Fa
         fail(str(exc))
 
 
-def interrupted(exc: KeyboardInterrupt, what: str) -> None:
-    """The one line for an interrupted command, and its exit status (130 SIGINT, 143 SIGTERM),
-    without waiting for a compiled program still in flight (`vebench.interrupts`)."""
-    interrupts.exit_interrupted(interrupts.signal_of(exc), what)
-
-
 def write_failed(exc: OSError) -> None:
     """A write that failed after the checks (e.g. a full disk): one line, exit status 3."""
     typer.echo(
@@ -154,15 +148,13 @@ def train_cli(
         f"({spec.variant}, {spec.backend}) for {spec.steps} steps, seeds {seed_list}",
         err=True,
     )
-    kept = f"nothing of this run was recorded in {out}; run the same command again to train it"
-    interrupts.install(kept)
     started = process_age_s()
-    try:
-        rows = train_and_record(spec, seed_list, out, progress)
-    except KeyboardInterrupt as exc:
-        interrupted(exc, kept)
-    except outputs.WriteError as exc:
-        write_failed(exc)
+    kept = f"nothing of this run was recorded in {out}; run the same command again to train it"
+    with interrupts.interruptible(kept):
+        try:
+            rows = train_and_record(spec, seed_list, out, progress)
+        except outputs.WriteError as exc:
+            write_failed(exc)
     for row in rows:
         detail = (
             row["error"].splitlines()[0]
@@ -337,22 +329,20 @@ def run_cli(
     echo = lambda line: typer.echo(line, err=True)  # noqa: E731
     jobs = runner.default_jobs(plans) if jobs is None else jobs
     kept = "the runs written so far are kept; run the same command again to resume"
-    interrupts.install(kept)
-    try:
-        summary = runner.run_scale(
-            chosen,
-            out,
-            echo,
-            store,
-            jobs=jobs,
-            cache_dir=cache_dir,
-            checkpoint_every=checkpoint_every,
-            suite_source=source,
-        )
-    except KeyboardInterrupt as exc:
-        interrupted(exc, kept)
-    except outputs.WriteError as exc:
-        write_failed(exc)
+    with interrupts.interruptible(kept):
+        try:
+            summary = runner.run_scale(
+                chosen,
+                out,
+                echo,
+                store,
+                jobs=jobs,
+                cache_dir=cache_dir,
+                checkpoint_every=checkpoint_every,
+                suite_source=source,
+            )
+        except outputs.WriteError as exc:
+            write_failed(exc)
     typer.echo(f"summary: {summary.line()}; results: {out / 'runs.csv'} and {out / 'metrics.csv'}")
     raise typer.Exit(summary.exit_code)
 
@@ -425,12 +415,8 @@ def _submit(scale, out: Path, source: str, given: dict) -> None:
         typer.echo(f"status: vebench status {out}")
         return
     jobs = sub.submitted + [(g, jid) for g, jid, _ in sub.queued]
-    kept = f"the jobs go on in Slurm; see them with `vebench status {out}`"
-    interrupts.install(kept)
-    try:
+    with interrupts.interruptible(f"the jobs go on in Slurm; see them with `vebench status {out}`"):
         final = slurm.wait(jobs, echo)
-    except KeyboardInterrupt as exc:
-        interrupted(exc, kept)
     from vebench import results, runner
 
     plans = runner.plan(scale, out, results.read_store(out))
@@ -629,18 +615,15 @@ def time_cli(
     on_round = lambda timers, r: timing.write_timings(  # noqa: E731
         path, timers, tags, prov, measured_at
     )
-    kept = "the rounds finished so far are in the timings file"
-    interrupts.install(kept)
-    try:
-        timers = timing.measure(
-            list(chosen.groups), echo, rounds=rounds, burst_s=burst, on_round=on_round
-        )
-    except KeyboardInterrupt as exc:
-        interrupted(exc, kept)
-    except timing.MapLimitError as exc:
-        fail(str(exc))
-    except outputs.WriteError as exc:
-        write_failed(exc)
+    with interrupts.interruptible("the rounds finished so far are in the timings file"):
+        try:
+            timers = timing.measure(
+                list(chosen.groups), echo, rounds=rounds, burst_s=burst, on_round=on_round
+            )
+        except timing.MapLimitError as exc:
+            fail(str(exc))
+        except outputs.WriteError as exc:
+            write_failed(exc)
     typer.echo(timing.format_timings(timers))
     typer.echo(f"timings: {path}")
 

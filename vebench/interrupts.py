@@ -6,14 +6,14 @@ the cpu scale, more at the paper's budgets) is acted on only when that program r
 interpreter that exits with a program still in flight waits for it as well: before this module,
 `vebench run` printed its interrupted line and went on computing for minutes.
 
-`install` points CPython's wakeup fd at a pipe: its C-level handler writes the signal's number
-there at once, from whichever thread the kernel chose, and a watcher thread reading the pipe
-starts a grace period. Within it the main thread unwinds as usual (claims released, the line
-printed by `exit_interrupted`); a main thread still blocked at its end is not waited for: the
-watcher prints the line and ends the process. Either way the process ends with `os._exit`, as
-a SIGKILL would end it, and that is safe by design: every store write is a rename of a complete
-file, a checkpoint counts only once orbax has committed it, and a group's claim is a flock the
-kernel releases.
+`interruptible(what)` wraps a command's long work. It points CPython's wakeup fd at a pipe:
+the C-level handler writes the signal's number there at once, from whichever thread the kernel
+chose, and a watcher thread reading the pipe starts a grace period. Within it the main thread
+unwinds as usual (claims released) and `exit_interrupted` prints the line; a main thread still
+blocked at its end is not waited for: the watcher prints the line and ends the process. Either
+way the process ends with `os._exit`, as a SIGKILL would end it, and that is safe by design:
+every store write is a rename of a complete file, a checkpoint counts only once orbax has
+committed it, and a group's claim is a flock the kernel releases.
 """
 
 from __future__ import annotations
@@ -80,3 +80,14 @@ def install(what: str) -> None:
     os.set_blocking(write_fd, False)  # set_wakeup_fd needs it; a full pipe only drops bytes
     signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
     threading.Thread(target=_watch, args=(read_fd, what), daemon=True, name="interrupts").start()
+
+
+@contextlib.contextmanager
+def interruptible(what: str):
+    """`install(what)`, then run the block; a KeyboardInterrupt (Ctrl-C) or `Terminated`
+    (SIGTERM) out of it ends the process through `exit_interrupted`."""
+    install(what)
+    try:
+        yield
+    except KeyboardInterrupt as exc:
+        exit_interrupted(signal_of(exc), what)

@@ -213,6 +213,11 @@ class Drawn:
         self.dotted += other.dotted
         return self
 
+    def retitle(self, fig, title: str) -> None:
+        """Give `fig` the title `title` with the notes appended, when there are any."""
+        if self.notes():
+            _title(fig, title + self.notes())
+
     def notes(self) -> str:
         """The title's explanation of hollow points and dotted joins, '' when there are none."""
         return (
@@ -310,13 +315,13 @@ def horizon_summary(summary: pd.DataFrame, agent: str):
     # A setting's seeds per configuration: the most any of its configurations has so far.
     configs = s.groupby(["setting", "expansion", "model", "particles", "horizon"]).size()
     full_n = configs.groupby(level="setting").max()
+    grids = s.groupby("setting").horizon.unique()  # the horizons run in each setting
     drawn = Drawn()
     for i, (score, name) in enumerate(
         (("final", "final return"), ("auc", "mean return over training"))
     ):
         for j, setting in enumerate(settings):
             ax = axes[i, j]
-            grid = s[s.setting == setting].horizon.unique()
             for k, (exp, model, p) in enumerate(rows):
                 est = _horizon_estimates(s, setting, agent, exp, model, p, score)
                 if est.empty or (est.horizon > 0).sum() == 0:
@@ -328,13 +333,11 @@ def horizon_summary(summary: pd.DataFrame, agent: str):
                     est.estimate,
                     label,
                     full_n=full_n[setting],
-                    grid=grid,
+                    grid=grids[setting],
                     color=cmap(k % 10),
                 )
             _decorate(ax, [setting], "horizon H", name)
-    if drawn.notes():
-        title += drawn.notes()
-        _title(fig, title)
+    drawn.retitle(fig, title)
     fig.tight_layout()
     return fig
 
@@ -379,8 +382,7 @@ def oracle_vs_learned(summary: pd.DataFrame):
             )
         _decorate(ax, [setting], "horizon H", "oracle - learned")
         ax.axhline(0.0, color="grey", lw=0.8)
-    if drawn.notes():
-        _title(fig, title + drawn.notes())
+    drawn.retitle(fig, title)
     fig.tight_layout()
     return fig
 
@@ -575,7 +577,6 @@ def ablation(summary: pd.DataFrame, field: str):
             "horizon H",
             "final return",
         )
-    if drawn.notes():
-        _title(fig, title + drawn.notes())
+    drawn.retitle(fig, title)
     fig.tight_layout()
     return fig
