@@ -239,8 +239,6 @@ def test_sigterm_interrupts_train_like_sigint_and_does_not_wait_for_the_next_int
 
 SPIN_FOREVER = """
 import jax, jax.numpy as jnp
-from vebench import interrupts
-interrupts.install("what was kept")
 
 
 def announce():  # runs on XLA's thread, while the main thread waits on the program
@@ -255,18 +253,44 @@ def body(v):
 spin = jax.jit(lambda x: jax.lax.while_loop(lambda v: v[0] >= 0, body, x))
 spin(jnp.zeros(1)).block_until_ready()
 """
+WITH_INTERRUPTS = """
+from vebench import interrupts
+interrupts.install("what was kept")
+"""
+# Python busy between two programs: the main thread would run a signal's handler at once.
+PYTHON_FOREVER = """
+import time
+print("running", flush=True)
+while True:
+    time.sleep(0.001)
+"""
+# A scheduler's handler as submitit's: it checkpoints (a second here), requeues the job and
+# calls sys.exit(-1).
+WITH_A_SCHEDULER_HANDLER = """
+import signal, sys, time
+from vebench import interrupts
 
 
-@pytest.mark.parametrize("sig,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
-def test_a_signal_ends_a_process_whose_main_thread_waits_on_a_program(sig, status):
-    """The main thread blocked in a program that never returns (Python would run the signal's
-    handler only after it): the watcher prints the line and ends the process after its grace.
-    The signal is sent once the program itself says it runs (and its callback has returned), so
-    it cannot land in Python. The
-    child starts with SIGINT at its default: a process started in the background by a script
-    (`cmd &`) inherits SIGINT ignored, and Python then installs no handler for it."""
+def checkpoint_and_requeue(signum, frame):
+    print("checkpointed and requeued", flush=True)
+    time.sleep(1.0)
+    sys.exit(-1)
+
+
+signal.signal(signal.SIGUSR2, checkpoint_and_requeue)
+interrupts.act_at_once(signal.SIGUSR2)
+"""
+
+
+def _signal_a_spinning_process(
+    prelude: str, sig: signal.Signals, body: str = SPIN_FOREVER
+) -> tuple[int, str, str]:
+    """Start `body` (SPIN_FOREVER: a program that never returns) after `prelude`, send `sig`
+    once it says it runs (for SPIN_FOREVER, once its callback has returned, so that the signal
+    cannot land in Python), and return the process's (status, stdout after the announcement,
+    stderr); it must end within 60 s."""
     proc = subprocess.Popen(
-        [sys.executable, "-c", SPIN_FOREVER],
+        [sys.executable, "-c", prelude + body],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -277,11 +301,35 @@ def test_a_signal_ends_a_process_whose_main_thread_waits_on_a_program(sig, statu
         assert ready and proc.stdout.readline() == "running\n", "the program did not start"
         time.sleep(2.0)  # the callback returns: the main thread is back inside the program
         proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == status, err
+    return proc.returncode, out, err
+
+
+@pytest.mark.parametrize("sig,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_a_signal_ends_a_process_whose_main_thread_waits_on_a_program(sig, status):
+    """The main thread blocked in a program that never returns (Python would run the signal's
+    handler only after it): the watcher prints the line and ends the process after its grace.
+    The child starts with SIGINT at its default: a process started in the background by a
+    script (`cmd &`) inherits SIGINT ignored, and Python then installs no handler for it."""
+    returncode, _, err = _signal_a_spinning_process(WITH_INTERRUPTS, sig)
+    assert returncode == status, err
     assert err.strip().endswith(f"interrupted ({sig.name}): what was kept"), err
+
+
+@pytest.mark.parametrize("body", [SPIN_FOREVER, PYTHON_FOREVER], ids=["in-a-program", "in-python"])
+def test_a_scheduler_signal_runs_its_handler_at_once_and_once(body):
+    """Slurm's SIGUSR2 to a job whose main thread waits on an interval that never returns, or
+    runs Python: submitit's kind of handler runs at once in the watcher thread (it checkpoints
+    and requeues) and only there (before, the main thread also ran it when it next ran Python,
+    and the second requeue failed), and its sys.exit(-1) ends the process with status 255, as
+    from the main thread."""
+    returncode, out, err = _signal_a_spinning_process(
+        WITH_A_SCHEDULER_HANDLER, signal.SIGUSR2, body
+    )
+    assert returncode == 255, err
+    assert out == "checkpointed and requeued\n", (out, err)
 
 
 @pytest.mark.parametrize(

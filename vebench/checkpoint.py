@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import shutil
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,8 @@ class TrainCheckpoint:
         self._latest: tuple[int, Any, list[dict], dict] | None = None  # offered, maybe unsaved
         self.saved_at = 0  # intervals done in the newest checkpoint on disk
         self._saving = False
+        # A scheduler's signal may save from the interrupts watcher while training offers.
+        self._lock = threading.RLock()
 
     def _mgr(self):
         if self._manager is None:
@@ -84,13 +87,18 @@ class TrainCheckpoint:
     def offer(self, done: int, state, rows: list[dict], record: dict, last: bool) -> None:
         """The state after `done` intervals: kept for `save_latest`, and saved now when
         `done` is a multiple of `every` (not after the last interval: the run is written)."""
-        self._latest = (done, state, rows, record)
-        if self.every and done % self.every == 0 and not last:
-            self.save_latest()
+        with self._lock:
+            self._latest = (done, state, rows, record)
+            if self.every and done % self.every == 0 and not last:
+                self.save_latest()
 
     def save_latest(self) -> int:
         """Save the newest offered state if it is newer than the saved one; returns the
         intervals done in the checkpoint on disk."""
+        with self._lock:
+            return self._save_latest()
+
+    def _save_latest(self) -> int:
         import orbax.checkpoint as ocp
 
         if self._latest is None or self._latest[0] <= self.saved_at or self._saving:

@@ -277,8 +277,8 @@ def run_cli(
     signal_delay: Annotated[
         int,
         typer.Option(
-            help="slurm: seconds before the limit the job is told to checkpoint (more than one "
-            "training interval: it saves once the interval in flight returns)"
+            help="slurm: seconds before the limit the job is told to checkpoint (it saves its "
+            "last completed interval at once; enough to write one checkpoint)"
         ),
     ] = 90,
     wait: Annotated[

@@ -14,6 +14,11 @@ blocked at its end is not waited for: the watcher prints the line and ends the p
 way the process ends with `os._exit`, as a SIGKILL would end it, and that is safe by design:
 every store write is a rename of a complete file, a checkpoint counts only once orbax has
 committed it, and a group's claim is a flock the kernel releases.
+
+`act_at_once(sig)` uses the same watcher for a scheduler's signal whose Python handler must not
+wait for the program either: submitit's SIGUSR2 handler (a Slurm job's time limit or
+pre-emption) saves a checkpoint and requeues the job, and Slurm kills the job `--signal-delay`
+seconds after the signal, which may be less than one training interval.
 """
 
 from __future__ import annotations
@@ -23,11 +28,16 @@ import os
 import signal
 import sys
 import threading
+import traceback
+from collections.abc import Callable
 
 GRACE_S = 3.0  # the main thread's time to unwind before the watcher ends the process
 EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 _once = threading.Lock()  # the interrupted line is printed once, by whichever path is first
+_actions: dict[int, Callable[[int], None]] = {}  # signal number -> what the watcher does
+_watcher_lock = threading.Lock()
+_watcher_started = False
 
 
 class Terminated(KeyboardInterrupt):
@@ -57,7 +67,7 @@ def exit_interrupted(sig: signal.Signals, what: str) -> None:
     threading.Event().wait()  # the other path is printing the line and ending the process
 
 
-def _watch(read_fd: int, what: str) -> None:
+def _watch(read_fd: int) -> None:
     while True:
         try:
             data = os.read(read_fd, 64)
@@ -66,9 +76,60 @@ def _watch(read_fd: int, what: str) -> None:
         if not data:
             return
         for number in data:
-            if number in EXIT_STATUS:
-                threading.Event().wait(GRACE_S)
-                exit_interrupted(signal.Signals(number), what)
+            action = _actions.get(number)
+            if action is not None:
+                action(number)
+
+
+def _start_watcher() -> None:
+    """Point CPython's wakeup fd at a pipe that one watcher thread reads (once per process)."""
+    global _watcher_started
+    with _watcher_lock:
+        if _watcher_started:
+            return
+        read_fd, write_fd = os.pipe()
+        os.set_blocking(write_fd, False)  # set_wakeup_fd needs it; a full pipe only drops bytes
+        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+        threading.Thread(target=_watch, args=(read_fd,), daemon=True, name="interrupts").start()
+        _watcher_started = True
+
+
+def _grace_then_exit(what: str) -> Callable[[int], None]:
+    def act(number: int) -> None:
+        threading.Event().wait(GRACE_S)
+        exit_interrupted(signal.Signals(number), what)
+
+    return act
+
+
+def _ends_the_process_after(handler) -> Callable[[int], None]:
+    """The watcher's action for a signal whose Python handler is `handler`: run it here. A
+    handler that calls `sys.exit` (submitit's, once it has requeued the job) ends the process
+    with that status; one that raises anything else has its traceback printed and ends the
+    process with status 1; one that returns leaves the process running (submitit's on a task
+    of rank > 0)."""
+
+    def act(number: int) -> None:
+        try:
+            handler(number, None)
+        except SystemExit as exc:
+            status = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        except BaseException:
+            traceback.print_exc()
+            status = 1
+        else:
+            return
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(OSError, ValueError):
+                stream.flush()
+        os._exit(status & 0xFF)
+
+    return act
+
+
+def _only_wakes_the_watcher(signum, frame) -> None:
+    """The main thread's handler of a signal the watcher acts on: nothing (a Python handler
+    must stay installed for CPython to write the signal to the wakeup fd)."""
 
 
 def install(what: str) -> None:
@@ -76,10 +137,22 @@ def install(what: str) -> None:
     Ctrl-C raises KeyboardInterrupt, and both end the process within `GRACE_S` even if the
     main thread is blocked; `what` ends the interrupted line (what was kept, how to go on)."""
     signal.signal(signal.SIGTERM, _raise_terminated)
-    read_fd, write_fd = os.pipe()
-    os.set_blocking(write_fd, False)  # set_wakeup_fd needs it; a full pipe only drops bytes
-    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
-    threading.Thread(target=_watch, args=(read_fd, what), daemon=True, name="interrupts").start()
+    for sig in EXIT_STATUS:
+        _actions[sig] = _grace_then_exit(what)
+    _start_watcher()
+
+
+def act_at_once(sig: signal.Signals) -> None:
+    """From the main thread, once `sig`'s Python handler is set: that handler runs in the
+    watcher thread as soon as `sig` arrives, not when the main thread's program returns, and
+    only there (the main thread's handler becomes a no-op, so it never runs twice); see
+    `_ends_the_process_after` for how the process ends."""
+    handler = signal.getsignal(sig)
+    if not callable(handler):
+        raise ValueError(f"{sig.name} has no Python handler to run (it is {handler!r})")
+    _actions[sig] = _ends_the_process_after(handler)
+    signal.signal(sig, _only_wakes_the_watcher)
+    _start_watcher()
 
 
 @contextlib.contextmanager

@@ -7,11 +7,12 @@ store submitted (DIR/.work/<key>/slurm.json, checked with `squeue` and `sacct`).
 runs, Slurm jobs and other people's runs can fill one store together.
 
 Pre-emption and time limits: submitit asks Slurm for SIGUSR2 `signal_delay_s` before the
-limit (and Slurm sends it on pre-emption). Once the training interval in flight returns
-(submitit's handler is Python's, run only between two bytecodes: `signal_delay_s` must exceed
-an interval's time) the job saves its newest training state
-(`vebench.checkpoint.save_active`) and submitit requeues it; the requeued job resumes from the
-checkpoint, and its runs equal those of an uninterrupted job. `scancel` (SIGTERM, then
+limit (and Slurm sends it on pre-emption). At once, even while a training interval's
+program runs (`vebench.interrupts.act_at_once` runs submitit's handler in a watcher thread),
+the job saves the state of its last completed interval (`vebench.checkpoint.save_active`),
+submitit requeues it and the job ends; the requeued job resumes from the checkpoint, and its
+runs equal those of an uninterrupted job. The interval in flight is computed again, so
+`signal_delay_s` need only cover saving a checkpoint. `scancel` (SIGTERM, then
 SIGKILL) ends a job without a final checkpoint: the group resumes from its last periodic one
 when the command is run again.
 
@@ -27,6 +28,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import subprocess
 import time
 from collections.abc import Callable
@@ -114,9 +116,15 @@ class GroupJob:
         self.group, self.out, self.tags, self.every, self.cache = group, out, tags, every, cache
 
     def __call__(self) -> dict:
+        import submitit
+
+        from vebench import interrupts
         from vebench.cli import enable_compilation_cache
 
         enable_compilation_cache(Path(self.cache) if self.cache else None)
+        # submitit's handler of the pre-emption signal (checkpoint, requeue, exit) runs as soon
+        # as the signal arrives, not once the training interval in flight returns.
+        interrupts.act_at_once(signal.Signals[f"SIG{submitit.JobEnvironment.USR_SIG}"])
 
         def progress(k: int, row: dict) -> None:
             print(
