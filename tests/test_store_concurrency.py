@@ -243,3 +243,31 @@ def test_status_counts_runs_by_state_from_store_claims_and_jobs(
             ]
     text = status.format_status(out, status.store_status(out)[0], "", 0)
     assert text.splitlines()[1].startswith("suite tiny, scale smoke: 4 runs: 2 complete")
+
+
+def test_status_reads_the_plan_of_a_packaged_suite_recorded_from_a_removed_checkout(
+    tiny, reference, tmp_path, monkeypatch
+):
+    """Runs recorded with the suite file of a checkout since removed (a worktree's
+    suites/tiny.toml): the packaged suite of that name gives the plan, so nothing is 'plan
+    unknown'; with no packaged suite of that name the note names the missing file."""
+    import shutil
+
+    from vebench import status
+
+    ref, _ = reference
+    out = tmp_path / "s"
+    shutil.copytree(ref, out)
+    gone = "/gone/worktree/suites/tiny.toml"
+    for path in (out / "runs").glob("*.json"):
+        row = json.loads(path.read_text())
+        path.write_text(json.dumps({**row, "suite_source": gone}))
+    results.consolidate(out)
+    (st,), _ = status.store_status(out)
+    assert st.note.startswith("plan unknown") and gone in st.note
+    packaged = tmp_path / "packaged"
+    packaged.mkdir()
+    shutil.copy(tiny, packaged / "tiny.toml")
+    monkeypatch.setenv("VEBENCH_SUITES", str(packaged))
+    (st,), _ = status.store_status(out)
+    assert st.note == "" and st.counts["complete"] == 4 and st.counts["missing"] == 0

@@ -36,16 +36,20 @@ class ScaleStatus:
 
 
 def _suite_scales(store: results.StoreContents, records: list[dict]) -> dict:
-    """(suite, scale) -> the suite's source (a packaged name or a .toml path), from the run
-    rows and the group/job records."""
-    found: dict[tuple[str, str], str] = {}
+    """(suite, scale) -> the suite's source (`vebench.suite.recorded_source` of the sources
+    the run rows and the group/job records name; the first recorded one if none loads)."""
+    from vebench import suite as suites
+
+    recorded: dict[tuple[str, str], list[str]] = {}
     for row in [*store.rows.values(), *records]:
         suite, scale = row.get("suite") or "", row.get("scale") or ""
         if suite and scale:
-            source = row.get("suite_source") or ""
-            if source or (suite, scale) not in found:
-                found[(suite, scale)] = source or suite
-    return found
+            recorded.setdefault((suite, scale), []).append(row.get("suite_source") or "")
+    return {
+        (suite, scale): suites.recorded_source(suite, sources)
+        or next((s for s in sources if s), suite)
+        for (suite, scale), sources in recorded.items()
+    }
 
 
 def _work_records(out: Path) -> list[dict]:

@@ -237,6 +237,19 @@ def find(name: str) -> Path:
     )
 
 
+def recorded_source(name: str, sources) -> str | None:
+    """The suite file behind the runs recorded as suite `name` with suite sources `sources`
+    (names or .toml paths): the packaged suite of that name, else a recorded path that still
+    exists, else None. The packaged one comes first so that a store reads the same on every
+    checkout (a path recorded by another checkout, or a removed worktree, is not needed)."""
+    if name in available():
+        return name
+    for source in sorted({str(s) for s in sources if s}):
+        if source.endswith(".toml") and Path(source).is_file():
+            return source
+    return None
+
+
 def load(name: str) -> Suite:
     """Load, validate and expand the suite `name` at every scale; raises `SuiteError`."""
     path = find(name)

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -46,16 +45,6 @@ COLUMNS = [
     "unestimated",
 ]
 RECORDED = ("complete", "diverged")
-
-
-def _plan_source(name: str, sources: pd.Series) -> str | None:
-    """The suite file behind suite `name`: the packaged one, else a recorded path that exists."""
-    if name in suites.available():
-        return name
-    for source in sorted(set(sources.dropna().astype(str))):
-        if source.endswith(".toml") and Path(source).is_file():
-            return source
-    return None
 
 
 _H = re.compile(r"\bH=(\d+)\b")
@@ -233,7 +222,7 @@ def coverage(
         if not str(name) or not str(scale_name):
             continue
         named.add(str(name))
-        source = _plan_source(str(name), g.suite_source)
+        source = suites.recorded_source(str(name), g.suite_source.dropna())
         try:
             if source is None:
                 raise suites.SuiteError(f"no suite {name!r} in the repository or on disk")
