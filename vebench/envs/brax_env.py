@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -95,9 +97,11 @@ class BraxEnv(Env):
             jax.jit(self.restore),
         )
 
-    @property
+    @functools.cached_property
     def obs_size(self) -> int:
-        return int(self._env.observation_size)
+        # Brax's own `observation_size` runs a reset op by op (Hopper: 21 s on 2 quiet CPU
+        # cores, in every process that builds the env); its shape is all that is needed.
+        return int(jax.eval_shape(self._env.reset, jax.random.PRNGKey(0)).obs.shape[-1])
 
     @property
     def action_size(self) -> int:
