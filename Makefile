@@ -25,11 +25,16 @@ run: $(STAMP)
 report: $(STAMP)
 	$(BIN)/vebench report results/cpu --out reports/cpu --readme README.md
 
+# Test processes (pytest-xdist): each takes whole test files, so a module's compiled programs
+# are shared by its tests; 2 on CI's 2 cores (about 1-3 GB of memory each).
+TEST_WORKERS ?= 2
+PYTEST := $(BIN)/python -m pytest -q -ra -n $(TEST_WORKERS) --dist loadfile
+
 # Lint and format checks (ruff, configured in pyproject.toml), then all tests, the slow learning
 # check and one real-Slurm test included (it starts a single-node Slurm here, as root, or is
 # skipped saying why); the real-Slurm tests of minutes are `make test-slurm`.
 test: lint
-	$(BIN)/python -m pytest -q -ra -m "not cluster"
+	$(PYTEST) -m "not cluster"
 
 # The real-Slurm tests of minutes: a scancel mid-run, a job at its time limit (checkpoint,
 # requeue, resume) and the smoke suite through Slurm, each compared with a local run (about
@@ -43,7 +48,7 @@ lint: $(STAMP)
 
 # Unit tests only (no learning check).
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -ra -m "not slow"
+	$(PYTEST) -m "not slow and not cluster"
 
 $(PEER_VENV)/.installed: bench/requirements-brax-peer.txt
 	test -x $(PEER_VENV)/bin/python || $(PYTHON) -m venv $(PEER_VENV)

@@ -1,10 +1,24 @@
 """Fixtures shared by test modules: the tiny suite and one uninterrupted reference run of it
-(compiled once per session; the runner, store and Slurm tests compare their stores with it)."""
+(compiled once per session; the runner, store and Slurm tests compare their stores with it);
+the order in which `make test`'s processes take the test files."""
 
 import subprocess
+from pathlib import Path
 
 import pytest
 from tiny_suite import TINY_SUITE, vebench_run
+
+# The files of minutes, longest first (seconds on 2 quiet cores, one process, 2026-12-18:
+# environments 371, the learning check 199, training 198, runner 111, paper environments 102).
+# pytest-xdist hands whole files to its processes in collection order, so these go first and
+# the two processes end together instead of one finishing a long file alone.
+LONGEST_FIRST = ["test_envs.py", "test_learning.py", "test_train.py", "test_runner.py"]
+LONGEST_FIRST += ["test_paper_envs.py"]
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(Path(str(item.fspath)).name, len(rank)))
 
 
 @pytest.fixture(scope="session")

@@ -119,11 +119,27 @@ def test_step_and_reset_keeps_true_successor_and_truncates():
     assert not np.allclose(tr.next_obs, state.obs)  # stored successor is not the reset obs
 
 
+def _state_signatures(env) -> int:
+    """How many abstract signatures (shape, dtype, weak type) a reset and a stepped state have."""
+    key, action = jax.random.PRNGKey(0), jnp.zeros((env.action_size,))
+    reset = jax.eval_shape(env.reset, key)
+    stepped = jax.eval_shape(lambda s: env.step(s, action)[0], reset)
+    return len(
+        {
+            tuple((x.shape, x.dtype, x.weak_type) for x in jax.tree.leaves(t))
+            for t in (reset, stepped)
+        }
+    )
+
+
 def test_a_brax_env_traces_its_physics_once_per_shape_across_programs():
     """Brax's step, reset and restore are jitted once per environment, so the several programs
     that call them (prefill, interval, evaluate, diagnostics) trace the physics once per shape
-    and not at every call; the values are those of the functions called without the jit."""
-    env = make_env("hopper", variant="paper")
+    and not at every call; the values are those of the functions called without the jit. (The
+    cheapest BraxEnv, Brax's own inverted pendulum: the wrapping is the same for every env, and
+    Hopper's physics took a minute and a half to compile and run op by op here.)"""
+    env = make_env("inverted_pendulum", variant="brax")
+    assert isinstance(env, BraxEnv)
     traced = {"step": 0, "reset": 0}
 
     def counted(name, fn):
@@ -143,16 +159,19 @@ def test_a_brax_env_traces_its_physics_once_per_shape_across_programs():
         return env.step(env.step(state, action)[0], action)
 
     first = jax.jit(two_steps)(keys[0])
-    # Once per abstract signature: a reset state and a stepped one differ in weak types.
-    assert traced == {"step": 2, "reset": 1}
+    # Once per abstract signature of the state (in some envs a reset state and a stepped one
+    # differ in weak types), read off another instance so that this one's caches stay cold.
+    once = {"step": _state_signatures(make_env("inverted_pendulum", variant="brax")), "reset": 1}
+    assert traced == once
     batched = jax.jit(jax.vmap(two_steps))(keys)
     again = jax.jit(lambda k: env.step(env.reset(k), -action))(keys[1])
-    assert traced == {"step": 2, "reset": 1}  # the other programs traced no physics
-    unjitted_step = functools.partial(BraxEnv.step, env)
-    state = BraxEnv.reset(env, keys[0])
-    expected = unjitted_step(unjitted_step(state, action)[0], action)
+    assert traced == once  # the other programs traced no physics
+    # The reference: the methods as written (not the instance's jitted ones), in one program
+    # of their own (op by op they took most of this test's time).
+    step, reset = functools.partial(BraxEnv.step, env), functools.partial(BraxEnv.reset, env)
+    expected = jax.jit(lambda k: step(step(reset(k), action)[0], action))(keys[0])
     for got in (first, jax.tree.map(lambda x: x[0], batched)):
         np.testing.assert_allclose(got[0].obs, expected[0].obs, rtol=1e-6, atol=1e-6)
         np.testing.assert_allclose(got[1], expected[1], rtol=1e-6, atol=1e-6)
-    expected = unjitted_step(BraxEnv.reset(env, keys[1]), -action)
+    expected = jax.jit(lambda k: step(reset(k), -action))(keys[1])
     np.testing.assert_allclose(again[0].obs, expected[0].obs, rtol=1e-6, atol=1e-6)
