@@ -12,8 +12,13 @@ from tiny_suite import TINY_SUITE, vebench_run
 # environments 371, the learning check 199, training 198, runner 111, paper environments 102).
 # pytest-xdist hands whole files to its processes in collection order, so these go first and
 # the two processes end together instead of one finishing a long file alone.
-LONGEST_FIRST = ["test_envs.py", "test_learning.py", "test_train.py", "test_runner.py"]
-LONGEST_FIRST += ["test_paper_envs.py"]
+LONGEST_FIRST = [
+    "test_envs.py",
+    "test_learning.py",
+    "test_train.py",
+    "test_runner.py",
+    "test_paper_envs.py",
+]
 
 
 def pytest_collection_modifyitems(items):

@@ -95,31 +95,28 @@ class TrainCheckpoint:
     def save_latest(self) -> int:
         """Save the newest offered state if it is newer than the saved one; returns the
         intervals done in the checkpoint on disk."""
-        with self._lock:
-            return self._save_latest()
-
-    def _save_latest(self) -> int:
         import orbax.checkpoint as ocp
 
-        if self._latest is None or self._latest[0] <= self.saved_at or self._saving:
-            return self.saved_at  # (a signal during a save: that save is the newest)
-        done, state, rows, record = self._latest
-        stacked = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
-        self._saving = True
-        try:
-            self._mgr().save(
-                done,
-                args=ocp.args.Composite(
-                    state=ocp.args.StandardSave(state),
-                    rows=ocp.args.StandardSave(stacked),
-                    record=ocp.args.JsonSave({**record, "fingerprint": self.fingerprint}),
-                ),
-            )
-            self._mgr().wait_until_finished()
-        finally:
-            self._saving = False
-        self.saved_at = done
-        return done
+        with self._lock:
+            if self._latest is None or self._latest[0] <= self.saved_at or self._saving:
+                return self.saved_at  # (a signal during a save: that save is the newest)
+            done, state, rows, record = self._latest
+            stacked = {k: np.stack([r[k] for r in rows]) for k in rows[0]}
+            self._saving = True
+            try:
+                self._mgr().save(
+                    done,
+                    args=ocp.args.Composite(
+                        state=ocp.args.StandardSave(state),
+                        rows=ocp.args.StandardSave(stacked),
+                        record=ocp.args.JsonSave({**record, "fingerprint": self.fingerprint}),
+                    ),
+                )
+                self._mgr().wait_until_finished()
+            finally:
+                self._saving = False
+            self.saved_at = done
+            return done
 
     def close(self) -> None:
         """Release orbax's manager (its files stay)."""

@@ -24,6 +24,7 @@ seconds after the signal, which may be less than one training interval.
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import signal
 import sys
@@ -36,8 +37,6 @@ EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 _once = threading.Lock()  # the interrupted line is printed once, by whichever path is first
 _actions: dict[int, Callable[[int], None]] = {}  # signal number -> what the watcher does
-_watcher_lock = threading.Lock()
-_watcher_started = False
 
 
 class Terminated(KeyboardInterrupt):
@@ -81,17 +80,14 @@ def _watch(read_fd: int) -> None:
                 action(number)
 
 
+@functools.cache
 def _start_watcher() -> None:
-    """Point CPython's wakeup fd at a pipe that one watcher thread reads (once per process)."""
-    global _watcher_started
-    with _watcher_lock:
-        if _watcher_started:
-            return
-        read_fd, write_fd = os.pipe()
-        os.set_blocking(write_fd, False)  # set_wakeup_fd needs it; a full pipe only drops bytes
-        signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
-        threading.Thread(target=_watch, args=(read_fd,), daemon=True, name="interrupts").start()
-        _watcher_started = True
+    """Point CPython's wakeup fd at a pipe that one watcher thread reads (once per process;
+    called from the main thread only, as `signal.set_wakeup_fd` requires)."""
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)  # set_wakeup_fd needs it; a full pipe only drops bytes
+    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    threading.Thread(target=_watch, args=(read_fd,), daemon=True, name="interrupts").start()
 
 
 def _grace_then_exit(what: str) -> Callable[[int], None]:
@@ -142,17 +138,19 @@ def install(what: str) -> None:
     _start_watcher()
 
 
-def act_at_once(sig: signal.Signals) -> None:
-    """From the main thread, once `sig`'s Python handler is set: that handler runs in the
-    watcher thread as soon as `sig` arrives, not when the main thread's program returns, and
-    only there (the main thread's handler becomes a no-op, so it never runs twice); see
-    `_ends_the_process_after` for how the process ends."""
+def act_at_once(sig: signal.Signals) -> bool:
+    """From the main thread: the Python handler set for `sig` (submitit's, in a Slurm job)
+    runs in the watcher thread as soon as `sig` arrives, not when the main thread's program
+    returns, and only there (the main thread's handler becomes a no-op, so it never runs
+    twice); see `_ends_the_process_after` for how the process ends. Returns False, and changes
+    nothing, where `sig` has no Python handler (the default or ignored)."""
     handler = signal.getsignal(sig)
     if not callable(handler):
-        raise ValueError(f"{sig.name} has no Python handler to run (it is {handler!r})")
+        return False
     _actions[sig] = _ends_the_process_after(handler)
     signal.signal(sig, _only_wakes_the_watcher)
     _start_watcher()
+    return True
 
 
 @contextlib.contextmanager

@@ -123,11 +123,9 @@ class GroupJob:
 
         enable_compilation_cache(Path(self.cache) if self.cache else None)
         # submitit's handler of the pre-emption signal (checkpoint, requeue, exit) runs as soon
-        # as the signal arrives, not once the training interval in flight returns (there is
-        # none to run when the callable is called outside a submitit job).
-        preempt = signal.Signals[f"SIG{submitit.JobEnvironment.USR_SIG}"]
-        if callable(signal.getsignal(preempt)):
-            interrupts.act_at_once(preempt)
+        # as the signal arrives, not once the training interval in flight returns (outside a
+        # submitit job there is no handler, and nothing changes).
+        interrupts.act_at_once(signal.Signals[f"SIG{submitit.JobEnvironment.USR_SIG}"])
 
         def progress(k: int, row: dict) -> None:
             print(

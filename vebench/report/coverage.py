@@ -222,7 +222,7 @@ def coverage(
         if not str(name) or not str(scale_name):
             continue
         named.add(str(name))
-        source = suites.recorded_source(str(name), g.suite_source.dropna())
+        source = suites.recorded_source(str(name), g.suite_source)
         try:
             if source is None:
                 raise suites.SuiteError(f"no suite {name!r} in the repository or on disk")
