@@ -1,12 +1,27 @@
-"""Fixtures shared by test modules: the tiny suite and one uninterrupted reference run of it
-(compiled once per session; the runner, store and Slurm tests compare their stores with it);
-the order in which `make test`'s processes take the test files."""
+"""What test modules share: the test run's compilation cache; the tiny suite and one
+uninterrupted reference run of it (compiled once per session; the runner, store and Slurm tests
+compare their stores with it); the order in which `make test`'s processes take the test files."""
 
+import os
+import shutil
 import subprocess
+import tempfile
 from pathlib import Path
 
 import pytest
-from tiny_suite import TINY_SUITE, vebench_run
+
+# Every `vebench` command the tests run without `--cache-dir` (in this process, or in a
+# subprocess, which inherits the environment) compiles into one cache of this test run instead
+# of the user's ~/.cache/vebench/jax. Set before any test module imports vebench.cli, which
+# reads it once. The first process to load this file (pytest-xdist's controller under
+# `make test`) makes the directory, its workers inherit it, and the maker removes it at exit.
+_RUN_CACHE_VAR = "VEBENCH_TEST_RUN_JAX_CACHE"
+_MADE_RUN_CACHE = _RUN_CACHE_VAR not in os.environ
+if _MADE_RUN_CACHE:
+    os.environ[_RUN_CACHE_VAR] = tempfile.mkdtemp(prefix="vebench-test-jax-")
+os.environ["VEBENCH_JAX_CACHE"] = os.environ[_RUN_CACHE_VAR]
+
+from tiny_suite import TINY_SUITE, vebench_run  # noqa: E402
 
 # The files of minutes, longest first (seconds on 2 quiet cores, one process, 2026-12-18:
 # environments 371, the learning check 199, training 198, runner 111, paper environments 102).
@@ -19,6 +34,11 @@ LONGEST_FIRST = [
     "test_runner.py",
     "test_paper_envs.py",
 ]
+
+
+def pytest_unconfigure(config):
+    if _MADE_RUN_CACHE:
+        shutil.rmtree(os.environ[_RUN_CACHE_VAR], ignore_errors=True)
 
 
 def pytest_collection_modifyitems(items):
