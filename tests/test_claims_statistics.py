@@ -4,6 +4,7 @@ verdict per claim that does not drift with the number of cells (simulated worlds
 import dataclasses
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from vebench.report import claims, stats
@@ -239,3 +240,48 @@ def test_a_claims_seeds_for_power_is_its_pooled_tests():
     far = dataclasses.replace(cell, comparison=dataclasses.replace(comparison, threshold=3.0))
     assert claims.seeds_needed([far]) == "more than 100"
     assert claims.seeds_needed([dataclasses.replace(cell, comparison=None)]) == ""
+
+
+def test_a_vanished_gradient_spread_is_a_measurement_by_hand():
+    # Runs (setting, agent, expansion, model, particles, horizon) and their per-interval actor
+    # gradient spreads. A 0 is an interval whose every update had a zero gradient: it enters
+    # the run's mean (old rule: dropped, so d1 would have been log 0.5, from one interval of
+    # two). A NaN interval is skipped. d2's spread is 0 in every interval: it takes the
+    # smallest per-run value of DDPG on ip (log 0.25), not SAC's or another setting's.
+    config = {
+        "a1": ("ip", "ddpg", "actor", "oracle", 1, 1),
+        "a2": ("ip", "ddpg", "actor", "oracle", 1, 1),
+        "d1": ("ip", "ddpg", "actor", "oracle", 1, 30),
+        "d2": ("ip", "ddpg", "actor", "oracle", 1, 30),
+        "d3": ("ip", "ddpg", "actor", "oracle", 1, 30),
+        "s1": ("ip", "sac", "actor", "oracle", 1, 30),
+        "c1": ("cp", "ddpg", "actor", "oracle", 1, 30),
+    }
+    spreads = {
+        "a1": [1.0, 3.0],  # log 2
+        "a2": [4.0, 4.0],  # log 4
+        "d1": [0.0, 0.5],  # log 0.25
+        "d2": [0.0, 0.0],  # vanished: log 0.25, the smallest of DDPG on ip
+        "d3": [np.nan, 1.0],  # log 1
+        "s1": [0.01, 0.01],
+        "c1": [0.001, 0.001],
+    }
+    runs = pd.DataFrame(
+        [(r, *key) for r, key in config.items()], columns=["run_id", *claims.CONFIG]
+    )
+    metrics = pd.DataFrame(
+        [(r, "actor_grad_std", v) for r, vs in spreads.items() for v in vs],
+        columns=["run_id", "metric", "value"],
+    )
+    per_run, vanished = claims.per_run_log_spread(metrics, runs)
+    h30 = config["d1"]
+    assert sorted(per_run[h30]) == pytest.approx(sorted(np.log([0.25, 0.25, 1.0])))
+    assert sorted(per_run[config["a1"]]) == pytest.approx(np.log([2.0, 4.0]))
+    assert vanished[h30] == 1 and vanished[config["a1"]] == 0
+    # The cell: IQM (with 2 and 3 samples, the mean) at H=30 minus at H=1:
+    # (2 ln 0.25 + ln 1) / 3 - (ln 2 + ln 4) / 2 = -0.924196 - 1.039721 = -1.963917.
+    cells = {c.where: c for c in claims.gradient_cells(runs, metrics)}
+    cell = cells["ip: DDPG AE oracle (actor)"]
+    assert cell.estimate.value == pytest.approx(-1.963917, abs=1e-6)
+    assert cell.note.startswith("1 run(s) whose actor gradient vanished")
+    assert cell.verdict == "too few seeds (n = 2)"

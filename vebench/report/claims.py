@@ -454,13 +454,30 @@ def holm_counts(cells: list[Cell]) -> tuple[int, int]:
 
 
 # ----- claims 7-10: per-run diagnostics -------------------------------------------------------
-def _per_run_mean(frame: pd.DataFrame, runs: pd.DataFrame, transform=np.log) -> dict:
-    """config key -> per-run means over training of transform(value). frame: a metric's rows
-    (run_id, value); runs: `data.per_run` rows."""
-    ok = frame[np.isfinite(frame.value) & (frame.value > 0)]
-    by_run = ok.assign(v=transform(ok.value)).groupby("run_id").v.mean()
-    joined = runs.set_index("run_id").join(by_run, how="inner")
-    return {key: g.v.to_numpy(float) for key, g in joined.reset_index().groupby(CONFIG)}
+def per_run_log_spread(frame: pd.DataFrame, runs: pd.DataFrame) -> tuple[dict, dict]:
+    """Per config key: each run's log of its mean over training of a gradient spread, and how
+    many of its runs' spread vanished. frame: a metric's rows (run_id, value; one per interval,
+    each a mean over the interval's updates); runs: `data.per_run` rows.
+
+    A spread of exactly 0 is a measurement, not a gap: every update of that interval had a
+    zero gradient (a saturated actor's). It enters the run's mean. A run whose spread is 0 in
+    every interval has no log: it takes the smallest per-run value of its agent on its setting
+    (`CONFIG[:2]`). Its true value lies below every one measured, so the rule understates the
+    vanishing (conservative), and the cell's note counts such runs."""
+    ok = frame[np.isfinite(frame.value)]
+    with np.errstate(divide="ignore"):
+        log_mean = np.log(ok.groupby("run_id").value.mean()).rename("v")
+    joined = runs.set_index("run_id").join(log_mean, how="inner").reset_index()
+    joined["vanished"] = joined.v == -np.inf
+    smallest = (
+        joined.v.where(~joined.vanished).groupby([joined[c] for c in CONFIG[:2]]).transform("min")
+    )
+    joined["v"] = joined.v.where(~joined.vanished, smallest)
+    groups = joined.dropna(subset=["v"]).groupby(CONFIG)
+    return (
+        {key: g.v.to_numpy(float) for key, g in groups},
+        {key: int(g.vanished.sum()) for key, g in groups},
+    )
 
 
 def _diagnostic_cell(c: Comparison, samples: dict, score: str, part: str) -> Cell:
@@ -468,15 +485,26 @@ def _diagnostic_cell(c: Comparison, samples: dict, score: str, part: str) -> Cel
     return dataclasses.replace(cell, part=part)
 
 
+def _vanished_note(keys, vanished: dict, part: str) -> str:
+    k = sum(vanished.get(key, 0) for key in keys)
+    if not k:
+        return ""
+    return (
+        f"{k} run(s) whose {part} gradient vanished (spread 0) in every interval take the "
+        "smallest per-run value of their agent on this setting"
+    )
+
+
 def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
-    """Per AE curve with two H > 0, each run's mean over training of log(gradient std): the
-    actor's at Hmax minus at Hmin above 0 (it grows), the critic's within +-log 2 (flat)."""
+    """Per AE curve with two H > 0, the log of each run's mean over training of its gradient
+    std (`per_run_log_spread`): the actor's at Hmax minus at Hmin above 0 (it grows), the
+    critic's within +-log 2 (flat)."""
     cells = []
     for metric, part, kind, threshold in (
         ("actor_grad_std", "actor", "above", 0.0),
         ("critic_grad_std", "critic", "within", GRADIENT_FLAT),
     ):
-        per_run = _per_run_mean(metrics[metrics.metric == metric], runs)
+        per_run, vanished = per_run_log_spread(metrics[metrics.metric == metric], runs)
         for agent in ("sac", "ddpg"):
             for key, curve in _curves(per_run, agent, ("actor",)).items():
                 hs = [h for h in curve if h > 0]
@@ -486,13 +514,15 @@ def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
                 c = Comparison(
                     8,
                     _name(*key) + f" ({part})",
-                    f"mean log {metric}: H={hs[-1]} minus H={hs[0]}",
+                    f"log mean {metric}: H={hs[-1]} minus H={hs[0]}",
                     terms,
                     kind,
                     threshold,
                     1.0,
                 )
-                cells.append(_diagnostic_cell(c, per_run, DIAGNOSTIC_CLAIMS[8], part))
+                cell = _diagnostic_cell(c, per_run, DIAGNOSTIC_CLAIMS[8], part)
+                note = _vanished_note([k for k, _ in terms], vanished, part)
+                cells.append(dataclasses.replace(cell, note=note))
     return cells
 
 
