@@ -240,9 +240,9 @@ def find(name: str) -> Path:
 def recorded_source(name: str, sources) -> str | None:
     """The suite file behind the runs recorded as suite `name` with suite sources `sources`
     (names or .toml paths; empty or missing values are passed over): the packaged suite of
-    that name, else a recorded path that still
-    exists, else None. The packaged one comes first so that a store reads the same on every
-    checkout (a path recorded by another checkout, or a removed worktree, is not needed)."""
+    that name, else a recorded path that still exists, else None. The packaged one comes first
+    so that a store reads the same on every checkout (a path recorded by another checkout, or a
+    removed worktree, is not needed)."""
     if name in available():
         return name
     for source in sorted({str(s) for s in sources if s}):

@@ -480,9 +480,9 @@ def per_run_log_spread(frame: pd.DataFrame, runs: pd.DataFrame) -> tuple[dict, d
     )
 
 
-def _diagnostic_cell(c: Comparison, samples: dict, score: str, part: str) -> Cell:
+def _diagnostic_cell(c: Comparison, samples: dict, score: str, part: str, note: str = "") -> Cell:
     cell = evaluate(c, samples, {}, score)
-    return dataclasses.replace(cell, part=part)
+    return dataclasses.replace(cell, part=part, note=note)
 
 
 def _vanished_note(keys, vanished: dict, part: str) -> str:
@@ -520,9 +520,8 @@ def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
                     threshold,
                     1.0,
                 )
-                cell = _diagnostic_cell(c, per_run, DIAGNOSTIC_CLAIMS[8], part)
                 note = _vanished_note([k for k, _ in terms], vanished, part)
-                cells.append(dataclasses.replace(cell, note=note))
+                cells.append(_diagnostic_cell(c, per_run, DIAGNOSTIC_CLAIMS[8], part, note))
     return cells
 
 
