@@ -1,5 +1,6 @@
-"""The claims' statistics: intervals with known coverage at the suites' seed counts, and one
-verdict per claim that does not drift with the number of cells (simulated worlds)."""
+"""The claims' statistics: intervals with known coverage at the suites' seed counts, with and
+without seed effects shared between configurations, and one verdict per claim that does not
+drift with the number of cells (simulated worlds)."""
 
 import dataclasses
 
@@ -27,17 +28,21 @@ def population_iqm(draw, rng) -> float:
 
 @pytest.mark.parametrize("n", [3, 5, 9])
 @pytest.mark.parametrize("name", list(DISTRIBUTIONS))
-def test_yuen_welch_intervals_cover_at_least_90_percent(name, n):
+def test_both_t_intervals_cover_at_least_90_percent_without_seed_effects(name, n):
     """Two configurations of different shapes (the distribution and a normal one), their IQM
-    difference: the 95% interval covers the true difference in >= 90% of 1000 worlds."""
+    difference: the 95% interval covers the true difference in >= 90% of 1000 worlds, for
+    the claims' interval over common seeds and the independent-samples one alike."""
     rng = np.random.default_rng(RNG_SEED)
     draw, other = DISTRIBUTIONS[name], DISTRIBUTIONS["normal"]
     truth = population_iqm(draw, rng) - population_iqm(other, rng)
-    hits = 0
+    hits = np.zeros(2)
     for _ in range(1000):
-        est = stats.contrast([draw(rng, n), other(rng, n)], [1.0, -1.0])
-        hits += est.lo <= truth <= est.hi
-    assert hits / 1000 >= 0.90, f"{name}, n={n}: coverage {hits / 1000:.3f}"
+        a, b = draw(rng, n), other(rng, n)
+        for i, est in enumerate(
+            (stats.blocked_contrast(np.c_[a, b], [1.0, -1.0]), stats.contrast([a, b], [1.0, -1.0]))
+        ):
+            hits[i] += est.lo <= truth <= est.hi
+    assert (hits / 1000 >= 0.90).all(), f"{name}, n={n}: coverage {hits / 1000}"
 
 
 @pytest.mark.parametrize("n", [3, 5, 9])
@@ -49,9 +54,97 @@ def test_the_three_horizon_contrast_of_claim_1_covers_too(n):
     truth = float(np.dot(weights, shifts))  # the same shape shifted: IQM differences are shifts
     hits = 0
     for _ in range(1000):
-        est = stats.contrast([draw(rng, n) + s for s in shifts], weights)
+        est = stats.blocked_contrast(np.stack([draw(rng, n) + s for s in shifts], axis=1), weights)
         hits += est.lo <= truth <= est.hi
     assert hits / 1000 >= 0.90
+
+
+def _seed_effect_world(rng, draw, n: int, sd: float) -> tuple[np.ndarray, float]:
+    """Two configurations on n common seeds: A = 1 + x + b_s, B = y - b_s, with x from `draw`
+    (centred), y normal and b_s ~ N(0, sd) the seed's effect, of opposite sign in the two (as
+    on DDPG InvertedPendulum, where the seed CE fails on is one Retrace balances on). The
+    true IQM difference is 1 (every marginal is symmetric about its centre)."""
+    x, y, b = draw(rng, n), rng.normal(0.0, 1.0, n), rng.normal(0.0, sd, n)
+    return np.c_[1.0 + x + b, y - b], 1.0
+
+
+SYMMETRIC = ["normal", "student-t(2)"]
+
+
+@pytest.mark.parametrize("n", [3, 5, 9])
+@pytest.mark.parametrize("name", SYMMETRIC)
+@pytest.mark.parametrize("seed_sd", [0.0, 3.0])
+def test_blocked_intervals_cover_with_and_without_shared_seed_effects(name, n, seed_sd):
+    """The claims' interval over common seeds covers the true difference in >= 90% of 1000
+    worlds, whether the seeds share an effect or not."""
+    rng = np.random.default_rng(RNG_SEED)
+    hits = 0
+    for _ in range(1000):
+        values, truth = _seed_effect_world(rng, DISTRIBUTIONS[name], n, seed_sd)
+        est = stats.blocked_contrast(values, [1.0, -1.0])
+        hits += est.lo <= truth <= est.hi
+    assert hits / 1000 >= 0.90, f"{name}, n={n}, seed sd {seed_sd}: coverage {hits / 1000:.3f}"
+
+
+@pytest.mark.parametrize("n", [3, 5, 9])
+def test_the_independent_samples_interval_does_not_cover_where_seeds_share_effects(n):
+    """Why the claims do not use it: with the seed's effect of opposite sign in the two
+    configurations, it adds their variances where the difference's is larger."""
+    rng = np.random.default_rng(RNG_SEED)
+    hits = 0
+    for _ in range(1000):
+        values, truth = _seed_effect_world(rng, DISTRIBUTIONS["normal"], n, 3.0)
+        est = stats.contrast([values[:, 0], values[:, 1]], [1.0, -1.0])
+        hits += est.lo <= truth <= est.hi
+    assert hits / 1000 < 0.88
+
+
+def test_blocked_contrast_equals_the_paired_t_interval_and_yuens_by_hand():
+    from scipy import stats as sp
+
+    # 3 seeds, nothing trimmed: the paired t interval of the per-seed differences.
+    a, b = np.array([4.0, 5.0, 6.5]), np.array([1.0, 2.5, 3.0])
+    ci = sp.ttest_rel(a, b).confidence_interval(0.95)
+    est = stats.blocked_contrast(np.c_[a, b], [1.0, -1.0])
+    assert (est.lo, est.hi) == (pytest.approx(ci.low), pytest.approx(ci.high)) and est.df == 2
+    # 8 seeds: trimmed means (2 of 8 per end) 3.25 and 3.5; the columns winsorized at their own
+    # 3rd and 6th values, x -> [2, 2, 3, 4, 4, 4, 2, 4], y -> [2, 3, 4, 5, 5, 2, 2, 5];
+    # their differences [0, -1, -1, -1, -1, 2, 0, -1] have variance 7.875 / 7 = 1.125, so
+    # se^2 = 7 * 1.125 / (4 * 3) = 0.65625 (se 0.810093) on h - 1 = 3 df.
+    x = np.array([1.0, 2, 3, 4, 5, 9, 2, 4])
+    y = np.array([2.0, 3, 4, 9, 10, 1, 0, 5])
+    est = stats.blocked_contrast(np.c_[x, y], [1.0, -1.0])
+    assert est.value == pytest.approx(-0.25) and est.df == 3
+    assert est.se == pytest.approx(np.sqrt(0.65625))
+    assert est.hi == pytest.approx(-0.25 + sp.t.ppf(0.975, 3) * np.sqrt(0.65625))
+    # A seed missing in one configuration leaves the contrast: 7 common seeds.
+    x_short = x.copy()
+    x_short[5] = np.nan
+    assert stats.blocked_contrast(np.c_[x_short, y], [1.0, -1.0]).n == 7
+
+
+def test_a_contrast_equal_on_every_seed_has_no_interval_and_says_so():
+    # DDPG CE and Retrace both 250 / 4 / 250: the difference is 0 on each seed (the seed
+    # decides, not the method), and a zero spread cannot be turned into an interval.
+    ce, retrace = ("ip", "ddpg", "critic", "learned", 1, 1), ("ip", "ddpg", "retrace", "none", 1, 1)
+    world = {ce: np.array([250.0, 4.0, 250.0]), retrace: np.array([250.0, 4.0, 250.0])}
+    comparison = claims.Comparison(
+        3, "ip", "S(CE) - S(Retrace)", ((ce, 1.0), (retrace, -1.0)), "below", 25.0, 250.0
+    )
+    cell = claims.evaluate(comparison, world, {}, "final return", claims.pooled_sd(world))
+    assert cell.estimate.value == 0.0 and not cell.estimate.has_interval
+    assert cell.verdict == "inconclusive"
+    assert cell.note == "the contrast is 0 on each of its 3 common seeds: no spread, no interval"
+
+
+def test_seed_matrix_keeps_the_seeds_every_configuration_has():
+    a = pd.Series([1.0, 2.0, 3.0, 4.0], index=[0, 1, 2, 3])
+    b = pd.Series([7.0, np.nan, 5.0, 6.0], index=[3, 0, 1, 2])  # seed 0 not finite
+    assert claims.seed_matrix({"a": a, "b": b}, ["b", "a"]).tolist() == [
+        [5.0, 2.0],
+        [6.0, 3.0],
+        [7.0, 4.0],
+    ]
 
 
 def test_the_percentile_bootstrap_does_not_cover_at_three_seeds():
@@ -160,21 +253,25 @@ def test_pooled_sd_by_hand():
 
 def test_a_contrast_of_samples_without_spread_uses_the_given_spread():
     # Without: the interval of 250 - 4 has zero width. With sd^2 = 10086 for both samples of
-    # 3: se^2 = 2 * 10086 / 3 = 6724 (se 82), Welch df = 6724^2 / (2 * 3362^2 / 2) = 4, half
-    # width t(0.975, 4) * 82 = 2.776445 * 82 = 227.668.
-    bare = stats.contrast([CEILING, STUCK], [1.0, -1.0])
+    # 3 (and no covariance: neither shows any), w' C w = 2 * 10086 and se^2 = 2 * 20172 / 6 =
+    # 6724 (se 82) on 2 df, half width t(0.975, 2) * 82 = 4.302653 * 82 = 352.8175.
+    bare = stats.blocked_contrast(np.c_[CEILING, STUCK], [1.0, -1.0])
     assert (bare.lo, bare.hi) == (246.0, 246.0)
     sd = np.sqrt(10086.0)
-    est = stats.contrast([CEILING, STUCK], [1.0, -1.0], [sd, sd])
-    assert est.se == pytest.approx(82.0) and est.df == pytest.approx(4.0)
-    assert est.lo == pytest.approx(246.0 - 227.668, abs=1e-3)
-    assert est.hi == pytest.approx(246.0 + 227.668, abs=1e-3)
+    est = stats.blocked_contrast(np.c_[CEILING, STUCK], [1.0, -1.0], [sd, sd])
+    assert est.se == pytest.approx(82.0) and est.df == 2
+    assert est.lo == pytest.approx(246.0 - 352.8175, abs=1e-3)
+    assert est.hi == pytest.approx(246.0 + 352.8175, abs=1e-3)
     # A sample with spread keeps its own; a sample without spread and without a given one
     # leaves no spread anywhere: no interval (and no verdict), not a zero-width one.
-    assert stats.contrast([BIMODAL_HI, STUCK], [1.0, -1.0], [sd, float("nan")]).se == (
-        pytest.approx(np.sqrt(20172.0 / 3))
-    )
-    assert not stats.contrast([CEILING, STUCK], [1.0, -1.0], [np.nan, np.nan]).has_interval
+    with_one = stats.blocked_contrast(np.c_[BIMODAL_HI, STUCK], [1.0, -1.0], [sd, np.nan])
+    assert with_one.se == pytest.approx(np.sqrt(20172.0 / 3))
+    flat = stats.blocked_contrast(np.c_[CEILING, STUCK], [1.0, -1.0], [np.nan, np.nan])
+    assert not flat.has_interval
+    # The independent-samples interval borrows the same way: Welch df 4, half width 227.668.
+    independent = stats.contrast([CEILING, STUCK], [1.0, -1.0], [sd, sd])
+    assert independent.se == pytest.approx(82.0) and independent.df == pytest.approx(4.0)
+    assert independent.hi == pytest.approx(246.0 + 227.668, abs=1e-3)
 
 
 def test_a_cell_of_flat_configurations_says_whose_spread_it_used():
@@ -185,49 +282,57 @@ def test_a_cell_of_flat_configurations_says_whose_spread_it_used():
     spread = claims.pooled_sd(NO_SPREAD_WORLD)
     cell = claims.evaluate(comparison, NO_SPREAD_WORLD, {}, "final return", spread)
     assert cell.estimate.value == -246.0
-    assert cell.estimate.hi == pytest.approx(-246.0 + 227.668, abs=1e-3)
-    # p = t.cdf(-246 / 82, 4) = t.cdf(-3, 4) = 0.019971 < 0.025
-    assert cell.verdict == "supported"
-    assert cell.p_support == pytest.approx(0.019971, abs=1e-5)
+    assert cell.estimate.hi == pytest.approx(-246.0 + 352.8175, abs=1e-3)
+    # p = t.cdf(-246 / 82, 2) = 0.5 - 3 / (2 sqrt(11)) = 0.047733 > 0.025: three seeds on each
+    # side of a collapse do not decide it on their own, with a spread borrowed from elsewhere.
+    assert cell.verdict == "inconclusive"
+    assert cell.p_support == pytest.approx(0.047733, abs=1e-5)
     assert "2 of 2 configurations without spread" in cell.note and "sd 100" in cell.note
     # The pooled test over this one cell (oriented: negated, over the scale 250) borrows the
     # same spread.
     pool = claims.pooled([cell])
-    assert pool.estimate.lo == pytest.approx((246.0 - 227.668) / 250.0, abs=1e-5)
-    assert pool.verdict == "supported"
+    assert pool.estimate.lo == pytest.approx((246.0 - 352.8175) / 250.0, abs=1e-5)
+    assert pool.verdict == "inconclusive"
 
 
-A_HIGH, A_LOW = np.array([4.0, 5.0, 6.0]), np.array([1.0, 2.0, 3.0])
+# Seeds 0-2 of two configurations; the per-seed differences 3, 2, 4 have variance 1.
+A_HIGH, A_LOW = np.array([4.0, 5.0, 6.0]), np.array([1.0, 3.0, 2.0])
+HIGH_LOW = np.c_[A_HIGH, A_LOW]
 
 
 def test_seeds_for_power_by_hand():
-    # Contrast 3, each sample's sd 1. At n seeds h = n - 2 floor(n / 4) are kept, the contrast's
-    # se^2 = 2 (n - 1) / (h (h - 1)) and Welch df = 2 (h - 1); 80% power needs
-    # 3 / se >= t(0.975, df) + t(0.8, df):
-    #   n = 3: h 3, se^2 2/3,    3 / se = 3.674 < 2.776 + 0.941 = 3.717
-    #   n = 6: h 4, se^2 10/12,  3 / se = 3.286 < 2.447 + 0.906 = 3.353
-    #   n = 7: h 5, se^2 12/20,  3 / se = 3.873 >= 2.306 + 0.889 = 3.195   -> 7
-    #   n = 8: h 4, se^2 14/12,  3 / se = 2.777 < 3.353
-    #   n = 9: h 5, se^2 16/20,  3 / se = 3.354 >= 3.195                   -> 9 from 8 on
-    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 0.0) == 7
-    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 0.0, min_n=8) == 9
+    # Contrast 3, w' C w = 1 + 1 - 2 * 0.5 = 1. At n seeds h = n - 2 floor(n / 4) are kept,
+    # se^2 = (n - 1) / (h (h - 1)) on h - 1 df; 80% power needs 3 / se >= t(0.975, df) +
+    # t(0.8, df):
+    #   n = 3: h 3, se^2 2/6,   3 / se = 5.196 < 4.303 + 1.061 = 5.363
+    #   n = 5: h 3, se^2 4/6,   3 / se = 3.674 < 5.363
+    #   n = 6: h 4, se^2 5/12,  3 / se = 4.648 >= 3.182 + 0.978 = 4.161   -> 6
+    #   n = 8: h 4, se^2 7/12,  3 / se = 3.928 < 4.161
+    #   n = 9: h 5, se^2 8/20,  3 / se = 4.743 >= 2.776 + 0.941 = 3.717   -> 9 from 8 on
+    assert stats.seeds_for_power(HIGH_LOW, [1.0, -1.0], "above", 0.0) == 6
+    assert stats.seeds_for_power(HIGH_LOW, [1.0, -1.0], "above", 0.0, min_n=8) == 9
     # Contradiction is projected the same way, from the side the value lies on ...
-    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 6.0) == 7
+    assert stats.seeds_for_power(HIGH_LOW, [1.0, -1.0], "above", 6.0) == 6
     # ... and 'within' measures the gap to the nearer bound (|3| against +-6: gap 3).
-    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "within", 6.0) == 7
+    assert stats.seeds_for_power(HIGH_LOW, [1.0, -1.0], "within", 6.0) == 6
     # No n is enough: an estimate on its bound, or a cap below the n needed.
-    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 3.0) is None
-    assert stats.seeds_for_power([A_HIGH, A_LOW], [1.0, -1.0], "above", 0.0, max_n=6) is None
+    assert stats.seeds_for_power(HIGH_LOW, [1.0, -1.0], "above", 3.0) is None
+    assert stats.seeds_for_power(HIGH_LOW, [1.0, -1.0], "above", 0.0, max_n=5) is None
+    # Seeds whose differences are all equal (the seed effect is the whole spread) leave
+    # nothing to project from.
+    assert stats.seeds_for_power(np.c_[A_HIGH, A_HIGH - 3], [1.0, -1.0], "above", 0.0) is None
 
 
 def test_seeds_for_power_of_samples_without_spread_use_the_given_spread():
-    # 250 - 4 = 246 with sd^2 = 10086 for both: se^2 = 2 (n - 1) 10086 / (h (h - 1)):
-    #   n = 7:  h 5, se 77.79, 246 / se = 3.162 < 3.195 (df 8)
-    #   n = 10: h 6, se 77.79, 246 / se = 3.162 >= 2.228 + 0.879 = 3.107 (df 10) -> 10
+    # 250 - 4 = 246 with sd^2 = 10086 for both: w' C w = 20172, se^2 = (n - 1) 20172 / (h (h -
+    # 1)) on h - 1 df:
+    #   n = 10: h 6, se 77.79, 246 / se = 3.162 < 2.571 + 0.920 = 3.490 (df 5)
+    #   n = 11: h 7, se 69.30, 246 / se = 3.550 >= 2.447 + 0.906 = 3.353 (df 6) -> 11
     sd = np.sqrt(10086.0)
-    assert stats.seeds_for_power([CEILING, STUCK], [1.0, -1.0], "below", 0.0, [sd, sd]) == 10
+    flat = np.c_[CEILING, STUCK]
+    assert stats.seeds_for_power(flat, [1.0, -1.0], "below", 0.0, [sd, sd]) == 11
     # Without a spread to borrow there is nothing to project.
-    assert stats.seeds_for_power([CEILING, STUCK], [1.0, -1.0], "below", 0.0) is None
+    assert stats.seeds_for_power(flat, [1.0, -1.0], "below", 0.0) is None
 
 
 def test_a_claims_seeds_for_power_is_its_pooled_tests():
@@ -235,8 +340,8 @@ def test_a_claims_seeds_for_power_is_its_pooled_tests():
     world = {hi: A_HIGH, lo: A_LOW}
     comparison = claims.Comparison(1, "ip", "S(1) - S(3)", ((hi, 1.0), (lo, -1.0)), "above", 0, 1)
     cell = claims.evaluate(comparison, world, {}, "final return", claims.pooled_sd(world))
-    assert claims.planned_seeds(cell) == 7
-    assert claims.seeds_needed([cell]) == "7"  # the pool of one cell over the scale 1
+    assert claims.planned_seeds(cell) == 6
+    assert claims.seeds_needed([cell]) == "6"  # the pool of one cell over the scale 1
     far = dataclasses.replace(cell, comparison=dataclasses.replace(comparison, threshold=3.0))
     assert claims.seeds_needed([far]) == "more than 100"
     assert claims.seeds_needed([dataclasses.replace(cell, comparison=None)]) == ""
@@ -266,8 +371,10 @@ def test_a_vanished_gradient_spread_is_a_measurement_by_hand():
         "s1": [0.01, 0.01],
         "c1": [0.001, 0.001],
     }
+    seed = {"a1": 0, "a2": 1, "d1": 0, "d2": 1, "d3": 2, "s1": 0, "c1": 0}
     runs = pd.DataFrame(
-        [(r, *key) for r, key in config.items()], columns=["run_id", *claims.CONFIG]
+        [(r, seed[r], *key) for r, key in config.items()],
+        columns=["run_id", "seed", *claims.CONFIG],
     )
     metrics = pd.DataFrame(
         [(r, "actor_grad_std", v) for r, vs in spreads.items() for v in vs],
@@ -278,10 +385,10 @@ def test_a_vanished_gradient_spread_is_a_measurement_by_hand():
     assert sorted(per_run[h30]) == pytest.approx(sorted(np.log([0.25, 0.25, 1.0])))
     assert sorted(per_run[config["a1"]]) == pytest.approx(np.log([2.0, 4.0]))
     assert vanished[h30] == 1 and vanished[config["a1"]] == 0
-    # The cell: IQM (with 2 and 3 samples, the mean) at H=30 minus at H=1:
-    # (2 ln 0.25 + ln 1) / 3 - (ln 2 + ln 4) / 2 = -0.924196 - 1.039721 = -1.963917.
+    # The cell, on the seeds both horizons have (0 and 1): the mean at H=30 minus at H=1,
+    # (ln 0.25 + ln 0.25) / 2 - (ln 2 + ln 4) / 2 = -1.386294 - 1.039721 = -2.426015.
     cells = {c.where: c for c in claims.gradient_cells(runs, metrics)}
     cell = cells["ip: DDPG AE oracle (actor)"]
-    assert cell.estimate.value == pytest.approx(-1.963917, abs=1e-6)
+    assert cell.estimate.value == pytest.approx(-2.426015, abs=1e-6)
     assert cell.note.startswith("1 run(s) whose actor gradient vanished")
     assert cell.verdict == "too few seeds (n = 2)"

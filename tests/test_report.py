@@ -99,21 +99,30 @@ def noise(seed: int) -> float:
     return 4.0 * (seed - 2)  # +-8 around the mean: a tight but real spread over seeds
 
 
+def shuffled_noise(rng: np.random.Generator, level: float):
+    """Seed -> level + `noise` with the seeds' values permuted: the same spread and IQM, but a
+    group's own. The claims compute their contrasts seed by seed, so a noise every group shared
+    would cancel in them and leave no spread (a world whose seeds decide everything)."""
+    perm = rng.permutation(len(SEEDS))
+    return lambda seed: level + noise(int(perm[seed]))
+
+
 def build_world(out, holds: bool) -> None:
     """InvertedPendulum, SAC and DDPG, every method row, H in HORIZONS, particles, and the target
     analysis. holds=True: the paper's conclusions by construction; False: each one reversed."""
     env = "inverted_pendulum"
+    rng = np.random.default_rng(0)  # each group's own order of the seeds' noise
 
     def ce(h):  # saturating (gains shrink) vs convex (gains grow)
         return 500 + 400 * (1 - math.exp(-h / 2)) if holds else 200 + 6 * h * h
 
     for agent in ("sac", "ddpg"):
-        add_group(out, RunSpec(env=env, agent=agent), lambda s: ce(0) + noise(s))
+        add_group(out, RunSpec(env=env, agent=agent), shuffled_noise(rng, ce(0)))
         if agent == "sac":  # H = 0 with 30 next-action samples in the TD target
             add_group(
                 out,
                 RunSpec(env=env, agent=agent, particles=30),
-                lambda s: ce(0) + (3 if holds else 300) + noise(s),
+                shuffled_noise(rng, ce(0) + (3 if holds else 300)),
             )
         for h in HORIZONS[1:]:
             base = ce(h)
@@ -123,46 +132,50 @@ def build_world(out, holds: bool) -> None:
             add_group(
                 out,
                 spec(expansion="critic", model="oracle"),
-                lambda s: base + noise(s),
+                shuffled_noise(rng, base),
                 diverged_seed=4 if h == 5 else None,
                 wall_s=ce_wall,
             )
             add_group(
                 out,
                 spec(expansion="critic", model="learned"),
-                lambda s: base - (10 if holds else 200) + noise(s),
+                shuffled_noise(rng, base - (10 if holds else 200)),
                 wall_s=ce_wall,
             )
             add_group(
                 out,
                 spec(expansion="retrace"),
-                lambda s: base + (5 if holds else -400) + noise(s),
+                shuffled_noise(rng, base + (5 if holds else -400)),
                 wall_s=retrace_wall,
             )
             ae = 800 - 20 * h if holds else 300 + 40 * h  # degrades vs improves with H
             # AE's actor-gradient spread grows with H, its critic's stays flat (or reversed).
+            rank = rng.permutation(len(SEEDS))  # this H's own order of the seeds' spread
             grads = {
                 "actor_grad_std": lambda s, i: (
-                    math.exp((0.3 if holds else -0.3) * h) * (1 + 0.05 * s)
+                    math.exp((0.3 if holds else -0.3) * h) * (1 + 0.05 * rank[s])
                 ),
                 "critic_grad_std": lambda s, i: (
-                    (1.0 if holds else math.exp(0.5 * h)) * (1 + 0.05 * s)
+                    (1.0 if holds else math.exp(0.5 * h)) * (1 + 0.05 * rank[s])
                 ),
             }
             add_group(
-                out, spec(expansion="actor", model="oracle"), lambda s: ae + noise(s), extra=grads
+                out,
+                spec(expansion="actor", model="oracle"),
+                shuffled_noise(rng, ae),
+                extra=grads,
             )
             add_group(
                 out,
                 spec(expansion="actor", model="learned"),
-                lambda s: ae - (5 if holds else 200) + noise(s),
+                shuffled_noise(rng, ae - (5 if holds else 200)),
                 extra=grads,
             )
             if agent == "sac":
                 add_group(
                     out,
                     spec(expansion="critic", model="oracle", particles=30),
-                    lambda s: base + (3 if holds else 300) + noise(s),
+                    shuffled_noise(rng, base + (3 if holds else 300)),
                 )
 
     def var(h):  # target variance grows with H (or shrinks), mean flat (or moving)
@@ -180,7 +193,7 @@ def build_world(out, holds: bool) -> None:
     add_group(
         out,
         RunSpec(env=env, tv_horizons=HORIZONS, tv_particles=8, tv_samples=16, tv_mc_steps=30),
-        lambda s: 700 + noise(s),
+        shuffled_noise(rng, 700),
         extra=extra,
     )
 
@@ -252,13 +265,14 @@ def test_a_configuration_short_of_seeds_is_left_out_of_its_claims_n_and_cells(tm
     decides on the H = 1 cell alone, its n is that cell's 5 (not the 1 of the cell left out),
     and its cells say one was left out."""
     env = "inverted_pendulum"
-    add_group(tmp_path, RunSpec(env=env), lambda s: 500 + noise(s))
+    rng = np.random.default_rng(0)
+    add_group(tmp_path, RunSpec(env=env), shuffled_noise(rng, 500))
     for h in (1, 5):
         ce = RunSpec(env=env, expansion="critic", model="oracle", horizon=h)
-        add_group(tmp_path, ce, lambda s: 800 + noise(s))
-    add_group(tmp_path, RunSpec(env=env, expansion="retrace", horizon=1), lambda s: 790 + noise(s))
+        add_group(tmp_path, ce, shuffled_noise(rng, 800))
+    add_group(tmp_path, RunSpec(env=env, expansion="retrace", horizon=1), shuffled_noise(rng, 790))
     retrace5 = RunSpec(env=env, expansion="retrace", horizon=5)
-    add_group(tmp_path, retrace5, lambda s: 790 + noise(s), seeds=(0,))
+    add_group(tmp_path, retrace5, shuffled_noise(rng, 790), seeds=(0,))
     res = data.load(tmp_path)
     cells = claims.all_cells(data.per_run(res), res.metrics)
     three = [c for c in cells if c.claim == 3 and c.score == "final return"]

@@ -1,8 +1,8 @@
 """Reports: the paper's figures and tables from a results directory.
 
 data.py       load the runs and metrics of every store under DIR; per-run summaries
-stats.py      interquartile mean, bootstrap intervals, Yuen-Welch t intervals of IQM contrasts,
-              Holm's correction, area under the curve
+stats.py      interquartile mean, bootstrap intervals, t intervals of IQM contrasts (over common
+              seeds, and of independent samples), Holm's correction, area under the curve
 claims.py     the paper's conclusions, tested on the data (one pooled verdict each)
 figures.py    matplotlib figures, each a function of DataFrames
 timetable.py  the computation-time table (measured, and beside the paper's A100 figures)

@@ -1,22 +1,25 @@
 """The paper's conclusions, each tested on the results with one verdict per claim.
 
-A claim is tested in *cells* (an environment setting and a method). Each cell is a linear
-contrast of the interquartile means (IQM) of independent configurations (independent seeds), with
-a 95% Yuen-Welch t interval (`stats.contrast`): the interval method whose coverage was checked by
-simulation at 3, 5 and 9 seeds for normal, skewed, heavy-tailed and collapsing returns
-(tests/test_claims_statistics.py; the percentile bootstrap covers 74-85% at 3 seeds and is not
-used here). Claims 1-6 are tested twice, on two scores of a run (`SCORES`): its final return and
-its mean return over training (AUC), where faster learning shows when every method ends near the
-maximum. Diverged runs enter by the diverged-run rule (`data.scores`) and every cell counts them.
-A configuration whose seeds all score the same (three DDPG seeds at the return's ceiling) has
-no spread of its own to put in the interval, and zero would make the interval zero wide; it takes
-the pooled within-configuration spread of its agent on its setting (`pooled_sd`), and the cell's
-note says so.
+A claim is tested in *cells* (an environment setting and a method). Each cell is a linear contrast
+of the interquartile means (IQM) of configurations, with the 95% t interval of Yuen's test for
+dependent trimmed means (`stats.blocked_contrast`). Dependent, because every configuration trains
+seed s from the same `PRNGKey(s)`: the seed is a block shared by all configurations, and a contrast
+is computed seed by seed, over the seeds every configuration in it has. Its coverage was checked by
+simulation at 3, 5 and 9 seeds for normal, skewed, heavy-tailed and collapsing returns, and for
+normal and heavy-tailed ones with a seed effect shared between configurations
+(tests/test_claims_statistics.py; the independent-samples interval falls below 90% where it is
+shared, and the percentile bootstrap covers 74-85% at 3 seeds). Claims 1-6 are tested twice, on two
+scores of a run (`SCORES`): its final return and its mean return over training (AUC), where faster
+learning shows when every method ends near the maximum. Diverged runs enter by the diverged-run rule
+(`data.scores`) and every cell counts them. A configuration whose seeds all score the same (three
+DDPG seeds at the return's ceiling) has no spread of its own to put in the interval, and zero would
+make the interval zero wide; it takes the pooled within-configuration spread of its agent on its
+setting (`pooled_sd`), and the cell's note says so.
 
 One verdict per claim, that does not drift with the number of cells: the claim's *pooled* test.
 Each cell's contrast is divided by its setting's return scale (the largest |IQM| of any
 configuration there), the cells are averaged, and the average (itself a linear contrast of the
-same independent configurations, so with its own Yuen-Welch interval) is tested against the
+same configurations on the same seeds, so with its own interval) is tested against the
 claim's threshold: 'supported' when the 95% interval lies on the claim's side, 'contradicted'
 when it lies on the other side, 'inconclusive' when it straddles it. Settings where the claim
 holds narrow that interval; they cannot turn a supported claim into anything else except by the
@@ -100,7 +103,7 @@ class Cell:
     diverged: int = 0  # runs of the cell's configurations that diverged
     note: str = ""  # e.g. claim 1's peak H
     comparison: Comparison | None = None
-    samples: dict | None = None  # config key -> its scores, for the pooled test
+    samples: dict | None = None  # config key -> its scores by seed, for the pooled test
     part: str = ""  # claims of two halves (7, 8): which half; each half is pooled on its own
     spread: dict | None = None  # `pooled_sd` of the cell's score, for the pooled test
 
@@ -129,9 +132,24 @@ def verdict_of(est: stats.Estimate, p_support: float, p_contradict: float) -> st
 
 
 # ----- building the comparisons ---------------------------------------------------------------
-def _scores(runs: pd.DataFrame, score: str) -> dict[tuple, np.ndarray]:
-    """config tuple -> the scores of its runs (NaN scores are dropped by the statistics)."""
-    return {key: g[score].to_numpy(float) for key, g in runs.groupby(CONFIG)}
+def _scores(runs: pd.DataFrame, score: str) -> dict[tuple, pd.Series]:
+    """config tuple -> the scores of its runs, indexed by seed (NaN scores are dropped by the
+    statistics)."""
+    return {key: g.set_index("seed")[score].astype(float) for key, g in runs.groupby(CONFIG)}
+
+
+def seed_matrix(samples: dict, keys: Sequence[tuple]) -> np.ndarray:
+    """[S, K]: column k the scores of configuration keys[k], row s those of the s-th seed (in
+    seed order) of the S seeds every configuration has a finite score for. samples: config key
+    -> scores indexed by seed (a plain array: its i-th value is seed i's)."""
+    columns = [pd.Series(samples[k], dtype=float).rename(i) for i, k in enumerate(keys)]
+    frame = pd.concat(columns, axis=1, join="inner").dropna().sort_index()
+    return frame.to_numpy(float).reshape(len(frame), len(keys))
+
+
+def _finite(values) -> np.ndarray:
+    v = np.asarray(values, float)
+    return v[np.isfinite(v)]
 
 
 def _diverged(runs: pd.DataFrame) -> dict[tuple, int]:
@@ -147,15 +165,15 @@ def _scale(runs: pd.DataFrame, score: str) -> dict[str, float]:
     }
 
 
-def pooled_sd(scores: dict[tuple, np.ndarray]) -> dict[tuple, float]:
+def pooled_sd(scores: dict[tuple, pd.Series]) -> dict[tuple, float]:
     """(setting, agent) -> the pooled within-configuration standard deviation of its
     configurations' scores, sqrt(sum_k (n_k - 1) s_k^2 / sum_k (n_k - 1)) over those with two or
     more finite scores (those without spread count, with s_k = 0): the spread a configuration
     of this agent on this setting has, for a configuration whose seeds all score the same
-    (`stats.contrast`'s no_spread_sd). NaN without such configurations."""
+    (`stats.blocked_contrast`'s no_spread_sd). NaN without such configurations."""
     sums: dict[tuple, list[float]] = {}
     for key, values in scores.items():
-        v = values[np.isfinite(values)]
+        v = _finite(values)
         if len(v) >= 2:
             acc = sums.setdefault(key[:2], [0.0, 0.0])
             acc[0] += (len(v) - 1) * float(np.var(v, ddof=1))
@@ -173,7 +191,7 @@ def _no_spread_note(keys, scores, spread: dict[tuple, float] | None) -> str:
     """Which of a contrast's configurations had no spread of their own, and what they used."""
     if spread is None:
         return ""
-    flat = [k for k in keys if len(v := scores[k][np.isfinite(scores[k])]) > 1 and np.ptp(v) == 0]
+    flat = [k for k in keys if len(v := _finite(scores[k])) > 1 and np.ptp(v) == 0]
     if not flat:
         return ""
     groups = sorted({k[:2] for k in flat})
@@ -186,7 +204,17 @@ def _no_spread_note(keys, scores, spread: dict[tuple, float] | None) -> str:
     )
 
 
-def _curves(scores: dict[tuple, np.ndarray], agent: str, expansions: tuple[str, ...]):
+def _same_note(est: stats.Estimate) -> str:
+    """Where a contrast has seeds but no interval: it is the same on every common seed."""
+    if est.n < 2 or est.has_interval:
+        return ""
+    return (
+        f"the contrast is {est.value:.3g} on each of its {est.n} common seeds: no spread, "
+        "no interval"
+    )
+
+
+def _curves(scores: dict[tuple, pd.Series], agent: str, expansions: tuple[str, ...]):
     """Horizon curves: (setting, agent, expansion, model, particles) -> {H: config key}, the
     H = 0 point from `data.h0_sources`."""
     curves: dict[tuple, dict[int, tuple]] = {}
@@ -341,8 +369,8 @@ def evaluate(c: Comparison, scores, diverged, score: str, spread=None) -> Cell:
     """The cell of comparison `c`. spread: `pooled_sd(scores)`, for configurations whose seeds
     all score the same (None: their zero spread is used as it is)."""
     keys = [k for k, _ in c.terms]
-    est = stats.contrast(
-        [scores[k] for k in keys], [w for _, w in c.terms], _no_spread_sd(keys, spread)
+    est = stats.blocked_contrast(
+        seed_matrix(scores, keys), [w for _, w in c.terms], _no_spread_sd(keys, spread)
     )
     p_support, p_contradict = p_values(est, c.kind, c.threshold)
     return Cell(
@@ -355,7 +383,7 @@ def evaluate(c: Comparison, scores, diverged, score: str, spread=None) -> Cell:
         p_support,
         p_contradict,
         sum(diverged.get(k, 0) for k, _ in c.terms),
-        note=_no_spread_note(keys, scores, spread),
+        note="; ".join(n for n in (_no_spread_note(keys, scores, spread), _same_note(est)) if n),
         comparison=c,
         samples={k: scores[k] for k, _ in c.terms},
         spread=spread,
@@ -364,18 +392,18 @@ def evaluate(c: Comparison, scores, diverged, score: str, spread=None) -> Cell:
 
 def peak_note(c: Comparison, scores, resamples: int = 2000) -> str:
     """Claim 1's companion: the H of the highest IQM, and the central 95% of its bootstrap
-    distribution (configurations resampled independently), beside the paper's H = 5."""
+    distribution (the common seeds resampled, each drawn seed with its runs at every H),
+    beside the paper's H = 5."""
     keys = [k for k, _ in c.terms]
     hs = [k[5] for k in keys]
     rng = np.random.default_rng(stats.SEED)
-    samples = [scores[k][np.isfinite(scores[k])] for k in keys]
-    if min(len(s) for s in samples) < 2:
+    values = seed_matrix(scores, keys)  # [S, K]
+    n = len(values)
+    if n < 2:
         return ""
-    draws = np.stack(
-        [stats.iqm(s[rng.integers(0, len(s), (resamples, len(s)))]) for s in samples], axis=-1
-    )
+    draws = stats.iqm(values[rng.integers(0, n, (resamples, n))], axis=1)  # [resamples, K]
     peaks = np.asarray(hs)[np.argmax(draws, axis=-1)]
-    best = hs[int(np.argmax([stats.iqm(s) for s in samples]))]
+    best = hs[int(np.argmax(stats.iqm(values, axis=0)))]
     lo, hi = np.quantile(peaks, [0.025, 0.975], method="nearest")
     return f"peak at H = {best} (bootstrap 95%: H {lo}-{hi}; paper: H = {PAPER_PEAK_H})"
 
@@ -401,8 +429,8 @@ def pooled(cells: list[Cell]) -> Cell | None:
         thresholds.append(sign * c.comparison.threshold / c.comparison.scale)
     keys = list(weights)
     spread = usable[0].spread
-    est = stats.contrast(
-        [scores[k] for k in keys], [weights[k] for k in keys], _no_spread_sd(keys, spread)
+    est = stats.blocked_contrast(
+        seed_matrix(scores, keys), [weights[k] for k in keys], _no_spread_sd(keys, spread)
     )
     threshold = float(np.mean(thresholds))
     kind = "within" if within else "above"
@@ -436,7 +464,7 @@ def planned_seeds(cell: Cell) -> int | None:
         return None
     keys = [k for k, _ in c.terms]
     return stats.seeds_for_power(
-        [cell.samples[k] for k in keys],
+        seed_matrix(cell.samples, keys),
         [w for _, w in c.terms],
         c.kind,
         c.threshold,
@@ -455,9 +483,9 @@ def holm_counts(cells: list[Cell]) -> tuple[int, int]:
 
 # ----- claims 7-10: per-run diagnostics -------------------------------------------------------
 def per_run_log_spread(frame: pd.DataFrame, runs: pd.DataFrame) -> tuple[dict, dict]:
-    """Per config key: each run's log of its mean over training of a gradient spread, and how
-    many of its runs' spread vanished. frame: a metric's rows (run_id, value; one per interval,
-    each a mean over the interval's updates); runs: `data.per_run` rows.
+    """Per config key: each run's log of its mean over training of a gradient spread (indexed
+    by seed), and how many of its runs' spread vanished. frame: a metric's rows (run_id, value;
+    one per interval, each a mean over the interval's updates); runs: `data.per_run` rows.
 
     A spread of exactly 0 is a measurement, not a gap: every update of that interval had a
     zero gradient (a saturated actor's). It enters the run's mean. A run whose spread is 0 in
@@ -475,7 +503,7 @@ def per_run_log_spread(frame: pd.DataFrame, runs: pd.DataFrame) -> tuple[dict, d
     joined["v"] = joined.v.where(~joined.vanished, smallest)
     groups = joined.dropna(subset=["v"]).groupby(CONFIG)
     return (
-        {key: g.v.to_numpy(float) for key, g in groups},
+        {key: g.set_index("seed").v.astype(float) for key, g in groups},
         {key: int(g.vanished.sum()) for key, g in groups},
     )
 
@@ -527,7 +555,7 @@ def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
 
 def target_cells(tv: pd.DataFrame) -> list[Cell]:
     """From the target-variance suite (`data.target_variance_frame`), per setting, with the run
-    (seed) as the unit of independence (checkpoints of one run are not independent): each
+    (seed) as the unit (checkpoints of one run are not independent): each
     run's mean over its checkpoints of log(var(Hmax) / var(Hmin)) (claim 7, above 0), of the
     symmetric relative change of the target mean |m(Hmax) - m(Hmin)| / max(|m(Hmin)|,
     |m(Hmax)|) (claim 7, below MARGIN; bounded by 2 and stable near zero), and of
@@ -538,6 +566,7 @@ def target_cells(tv: pd.DataFrame) -> list[Cell]:
         if len(hs) < 2:
             continue
         wide = g.pivot_table(index=["run_id", "env_step"], columns=["kind", "h"], values="value")
+        seed_of = g.groupby("run_id").seed.first()
         lo, hi = hs[0], hs[-1]
         tiny = 1e-12
         mean_lo, mean_hi = wide[("target_mean", lo)], wide[("target_mean", hi)]
@@ -566,7 +595,8 @@ def target_cells(tv: pd.DataFrame) -> list[Cell]:
         for part, v in values.items():
             claim, kind, threshold, text = specs[part]
             key = (setting, part)
-            samples = {key: v.groupby(level="run_id").mean().to_numpy(float)}
+            per_run = v.groupby(level="run_id").mean()
+            samples = {key: per_run.rename(index=seed_of).astype(float)}
             c = Comparison(
                 claim, f"{setting}: target {part}", text, ((key, 1.0),), kind, threshold, 1.0
             )
@@ -728,13 +758,14 @@ def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
 
 
 def table(cells: list[Cell]) -> pd.DataFrame:
-    """One row per claim and score: claim, statement, score, verdict (the pooled test), n (the
-    fewest seeds of a configuration used), cells (how many support / contradict on their
-    own, Holm, of the cells with enough seeds; and how many were left out for fewer than
-    `MIN_SEEDS`, a configuration not yet run on all its seeds), diverged (runs lost to
-    divergence in those cells), seeds_for_power (the seeds per configuration its pooled test
-    would need to decide with 80% power, were the observed effect and spreads true:
-    `seeds_needed`), evidence (the pooled estimate) and reason (one line)."""
+    """One row per claim and score: claim, statement, score, verdict (the pooled test), n
+    (the fewest seeds the configurations of one of its cells have in common), cells (how many
+    support / contradict on their own, Holm, of the cells with enough seeds; and how many were
+    left out for fewer than `MIN_SEEDS`, a configuration not yet run on all its seeds),
+    diverged (runs lost to divergence in those cells), seeds_for_power (the seeds per
+    configuration its pooled test would need to decide with 80% power, were the observed
+    effect and spreads true: `seeds_needed`), evidence (the pooled estimate) and reason (one
+    line)."""
     rows = []
     for number, text in CLAIMS.items():
         scores = (

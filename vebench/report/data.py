@@ -340,14 +340,15 @@ def per_run(res: Results) -> pd.DataFrame:
 
 def target_variance_frame(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
     """The target analysis's per-H metrics (`TV_METRIC`) as rows: run_id, env_step, value,
-    kind ('wasserstein' | 'target_mean' | 'target_var'), h, setting, status. metrics: tidy
-    metric rows; runs: rows with run_id, setting and status (`Results.runs`, `per_run`)."""
+    kind ('wasserstein' | 'target_mean' | 'target_var'), h, setting, seed, status. metrics:
+    tidy metric rows; runs: rows with run_id, setting, seed and status (`Results.runs`,
+    `per_run`)."""
     tv = metrics[metrics.metric.str.match(TV_METRIC.pattern)]
     if tv.empty:
         return pd.DataFrame(
-            columns=["run_id", "env_step", "value", "kind", "h", "setting", "status"]
+            columns=["run_id", "env_step", "value", "kind", "h", "setting", "seed", "status"]
         )
     parsed = tv.metric.str.extract(TV_METRIC.pattern)
     return tv.assign(kind=parsed[0], h=parsed[1].astype(int)).merge(
-        runs[["run_id", "setting", "status"]], on="run_id"
+        runs[["run_id", "setting", "seed", "status"]], on="run_id"
     )

@@ -5,13 +5,20 @@ The point estimate is the interquartile mean (IQM: the mean of the middle 50% of
 than the median (Agarwal et al., 2021, "Deep RL at the edge of the statistical precipice"). With
 fewer than four seeds nothing is trimmed and the IQM is the mean.
 
-Two interval methods. `bootstrap` (95% percentile bootstrap over seeds, `scipy.stats.bootstrap`,
-samples resampled independently) draws the figures' error bars and the summary table. `contrast`
-(a Yuen-Welch t interval for a linear combination of IQMs of independent samples) is what the
-claims test with: at 3 seeds the percentile bootstrap has 10 distinct resamples and covers 74-85%
-in simulation, the t interval 95-98% (tests/test_claims_statistics.py). `holm` is Holm's
-step-down correction. With fewer than two values in a sample there is no interval (NaN), and the
-callers report "not enough data".
+Three interval methods. `bootstrap` (95% percentile bootstrap over seeds, `scipy.stats.bootstrap`,
+samples resampled independently) draws the figures' error bars and the summary table.
+`blocked_contrast` is what the claims test with: a linear combination of IQMs of configurations
+run on the same seeds, with the t interval of Yuen's test for dependent trimmed means. Every
+configuration trains seed s from `PRNGKey(s)` (`vebench/train.py`), so seed s of one
+configuration shares its network initialisation, first states and noise with seed s of another.
+Their outcomes can correlate (on DDPG InvertedPendulum one seed fails at every H), and an
+interval that assumes independent samples is then too narrow for some contrasts and too wide
+for others. `contrast` is that independent-samples interval (Yuen-Welch), for configurations on
+independent seeds. At 3 seeds the percentile bootstrap has 10 distinct resamples and covers
+74-85% in simulation; the two t intervals cover 93-98% where their assumptions hold, and the
+independent one 84-87% where seed effects are shared (tests/test_claims_statistics.py).
+`holm` is Holm's step-down correction. With fewer than two values in a sample there is no
+interval (NaN), and the callers report "not enough data".
 """
 
 from __future__ import annotations
@@ -29,8 +36,9 @@ SEED = 0  # the bootstrap's own randomness is fixed: a report is a function of i
 
 @dataclasses.dataclass(frozen=True)
 class Estimate:
-    """A point estimate with its confidence interval and the smallest sample size behind it;
-    `se` and `df` where the interval is a t interval (`contrast`), NaN otherwise."""
+    """A point estimate with its confidence interval and the sample size behind it (the
+    smallest sample's; for `blocked_contrast` the seeds common to every configuration); `se`
+    and `df` where the interval is a t interval, NaN otherwise."""
 
     value: float
     lo: float
@@ -192,12 +200,71 @@ def contrast(
     return Estimate(value, value - half, value + half, n, float(np.sqrt(var)), df)
 
 
+def winsorized_columns(values: np.ndarray) -> np.ndarray:
+    """values: [S seeds, K configurations]; each column winsorized at the ends the IQM trims
+    (g = floor(0.25 S) values per end, in the column's own order), rows kept in seed order."""
+    values = np.asarray(values, float)
+    s = values.shape[0]
+    g = int(np.floor(TRIM * s))
+    ordered = np.sort(values, axis=0)
+    return np.clip(values, ordered[g], ordered[s - 1 - g])
+
+
+def _blocked_unit_variance(
+    values: np.ndarray, weights: np.ndarray, no_spread_sd: Sequence[float] | None
+) -> float:
+    """w' C w, with C the covariance (ddof 1) over seeds of the winsorized columns, where a
+    column without spread (all seeds equal) takes its no_spread_sd^2 as its variance (and no
+    covariance: it shows none). values: [S, K] with S >= 2."""
+    cov = np.atleast_2d(np.cov(winsorized_columns(values), rowvar=False, ddof=1))
+    if no_spread_sd is not None:
+        for k, sd in enumerate(no_spread_sd):
+            if np.ptp(values[:, k]) == 0 and np.isfinite(sd) and sd > 0:
+                cov[k, k] = sd**2
+    return float(weights @ cov @ weights)
+
+
+def blocked_contrast(
+    values: np.ndarray, weights: Sequence[float], no_spread_sd: Sequence[float] | None = None
+) -> Estimate:
+    """sum_k w_k IQM(values[:, k]) for K configurations run on common seeds, with the 95% t
+    interval of Yuen's test for dependent trimmed means (Wilcox, 2012, "Introduction to robust
+    estimation and hypothesis testing", linear contrasts of dependent groups): se^2 =
+    (S - 1) w' C w / (h (h - 1)), C the covariance over seeds of the columns each winsorized at
+    the trimmed ends, h = S - 2 floor(S / 4) values kept, df = h - 1. With S < 4 nothing is
+    trimmed, and this is the one-sample t interval of the per-seed contrasts sum_k w_k
+    values[s, k] (for two columns and weights (1, -1): `scipy.stats.ttest_rel`'s). The
+    seeds' shared randomness is in C, whatever its sign.
+
+    values: [S seeds, K configurations], row s the scores of seed s; a row with a NaN is left
+    out (the seed is not common to every configuration). no_spread_sd: per configuration, the
+    standard deviation to use where its scores are all equal (NaN: none), as in `contrast`.
+    Where the contrast still has no spread there is no interval, or with no_spread_sd None a
+    zero-width one."""
+    values = np.asarray(values, float).reshape(len(values), -1)
+    values = values[np.isfinite(values).all(axis=1)]
+    n = values.shape[0]
+    w = np.asarray(weights, float)
+    if n == 0:
+        return Estimate(float("nan"), float("nan"), float("nan"), 0)
+    value = float(w @ iqm(values, axis=0))
+    if n < 2:
+        return Estimate(value, float("nan"), float("nan"), n)
+    se, df = yuen_se(np.sqrt(max(_blocked_unit_variance(values, w, no_spread_sd), 0.0)), n)
+    if se == 0:
+        if no_spread_sd is not None:  # spread asked for and none found anywhere: no interval
+            return Estimate(value, float("nan"), float("nan"), n)
+        return Estimate(value, value, value, n, 0.0, df)
+    half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, df)) * se
+    return Estimate(value, value - half, value + half, n, se, df)
+
+
 POWER = 0.8  # the conventional power of a planned experiment
 MAX_PLANNED_SEEDS = 100
 
 
 def seeds_for_power(
-    samples: Sequence[np.ndarray],
+    values: np.ndarray,
     weights: Sequence[float],
     kind: str,
     threshold: float,
@@ -206,40 +273,38 @@ def seeds_for_power(
     min_n: int = 2,
     max_n: int = MAX_PLANNED_SEEDS,
 ) -> int | None:
-    """The fewest seeds n >= min_n per configuration (the same n for every sample, as a study
-    plans them) at which the test `contrast` makes would reach a verdict with probability
-    `power`, if the true contrast and each configuration's spread were the ones observed: the
-    smallest n with |value - bound| / se(n) >= t(0.975, df(n)) + t(power, df(n)), the standard
-    approximation for a one-sided t test. se(n) and df(n) recompute the Yuen-Welch standard
-    error of `contrast` from each sample's winsorized sd (`yuen_se`) at n values. The trimmed
-    mean keeps h = n - 2 floor(n / 4) values, so se(n) is not monotone (n = 4 keeps 2 of 4):
-    a larger n than the one returned may fall short.
+    """The fewest seeds n >= min_n per configuration (the same seeds for every configuration,
+    as a study runs them) at which the test `blocked_contrast` makes would reach a verdict with
+    probability `power`, if the true contrast and the configurations' covariance over seeds
+    were the ones observed: the smallest n with |value - bound| / se(n) >= t(0.975, h - 1) +
+    t(power, h - 1), the standard approximation for a one-sided t test, where se(n)^2 =
+    (n - 1) w' C w / (h (h - 1)) (`blocked_contrast`) and h = n - 2 floor(n / 4). The trimmed
+    mean keeps h values, so se(n) is not monotone (n = 4 keeps 2 of 4): a larger n than the
+    one returned may fall short.
 
-    kind 'above' / 'below' tests against `threshold` on the side the observed value lies on
-    (support or contradiction alike); 'within' (|contrast| <= threshold) against the nearer of
-    +-threshold. None when no n <= max_n is enough, when the value sits on the bound, or when a
-    sample has no spread to project (fewer than two values, or none and no no_spread_sd)."""
-    samples = [np.asarray(s, float)[np.isfinite(np.asarray(s, float))] for s in samples]
-    if min((len(s) for s in samples), default=0) < 2:
+    values: [S seeds, K configurations], as `blocked_contrast` takes them. kind 'above' /
+    'below' tests against `threshold` on the side the observed value lies on (support or
+    contradiction alike); 'within' (|contrast| <= threshold) against the nearer of
+    +-threshold. None when no n <= max_n is enough, when the value sits on the bound, or when
+    the contrast has no spread to project (fewer than two common seeds, or none and no
+    no_spread_sd)."""
+    values = np.asarray(values, float).reshape(len(values), -1)
+    values = values[np.isfinite(values).all(axis=1)]
+    if values.shape[0] < 2:
         return None
-    fallback = [float("nan")] * len(samples) if no_spread_sd is None else list(no_spread_sd)
-    sds = [
-        sd if np.ptp(s) == 0 and np.isfinite(sd) and sd > 0 else winsorized_sd(s)
-        for s, sd in zip(samples, fallback, strict=True)
-    ]
-    value = float(sum(w * iqm(s) for w, s in zip(weights, samples, strict=True)))
+    w = np.asarray(weights, float)
+    unit_variance = _blocked_unit_variance(values, w, no_spread_sd)
+    value = float(w @ iqm(values, axis=0))
     bound = threshold
     if kind == "within":
         bound = threshold if abs(value - threshold) < abs(value + threshold) else -threshold
     gap = abs(value - bound)
-    if gap == 0 or not all(np.isfinite(sds)) or not any(sd > 0 for sd in sds):
+    if gap == 0 or not unit_variance > 0:
         return None
     for n in range(min_n, max_n + 1):
-        terms = np.array([(w * yuen_se(sd, n)[0]) ** 2 for w, sd in zip(weights, sds, strict=True)])
-        var = float(terms.sum())
-        df = welch_df(terms, np.full(len(terms), yuen_se(1.0, n)[1]))
+        se, df = yuen_se(np.sqrt(unit_variance), n)
         need = stats.t.ppf(0.5 + CONFIDENCE / 2, df) + stats.t.ppf(power, df)
-        if gap / np.sqrt(var) >= need:
+        if gap / se >= need:
             return n
     return None
 

@@ -194,11 +194,13 @@ def build(res: data.Results, source: str) -> Report:
         claims.table(cells),
         "the paper's conclusions, tested on these results, on the final return and on the mean "
         "return over training: one pooled test per claim (each cell's contrast over its "
-        "setting's return scale, averaged; 95% Yuen-Welch t interval over seeds; margin "
-        f"{claims.MARGIN:.0%} of the return scale), n = the fewest seeds of a configuration "
-        "used, cells counted when they hold on their own after Holm's correction (cells of a "
-        f"configuration with fewer than {claims.MIN_SEEDS} seeds so far are left out, and "
-        "counted apart), "
+        "setting's return scale, averaged, seed by seed; 95% interval of Yuen's test for "
+        "dependent trimmed means over the common seeds; margin "
+        f"{claims.MARGIN:.0%} of the return scale), n = the fewest seeds a cell's "
+        "configurations have in common, cells counted when they hold on their own after "
+        "Holm's correction "
+        f"(cells of a configuration with fewer than {claims.MIN_SEEDS} seeds so far are left "
+        "out, and counted apart), "
         "seeds_for_power = the seeds per configuration the pooled test would need to decide "
         f"with {stats.POWER:.0%} power were the observed effect and spreads the truth (a "
         "projection for planning, not a result) (vebench/report/claims.py)",
