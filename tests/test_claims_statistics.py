@@ -129,12 +129,21 @@ def test_a_contrast_equal_on_every_seed_has_no_interval_and_says_so():
     ce, retrace = ("ip", "ddpg", "critic", "learned", 1, 1), ("ip", "ddpg", "retrace", "none", 1, 1)
     world = {ce: np.array([250.0, 4.0, 250.0]), retrace: np.array([250.0, 4.0, 250.0])}
     comparison = claims.Comparison(
-        3, "ip", "S(CE) - S(Retrace)", ((ce, 1.0), (retrace, -1.0)), "below", 25.0, 250.0
+        3,
+        "ip: DDPG CE learned vs Retrace H=1",
+        "S(CE) - S(Retrace)",
+        ((ce, 1.0), (retrace, -1.0)),
+        "below",
+        25.0,
+        250.0,
     )
     cell = claims.evaluate(comparison, world, {}, "final return", claims.pooled_sd(world))
     assert cell.estimate.value == 0.0 and not cell.estimate.has_interval
     assert cell.verdict == "inconclusive"
-    assert cell.note == "the contrast is 0 on each of its 3 common seeds: no spread, no interval"
+    assert cell.note == (
+        "the contrast of ip: DDPG CE learned vs Retrace H=1 is 0 on each of its 3 common seeds: "
+        "no spread, no interval"
+    )
 
 
 def test_seed_matrix_keeps_the_seeds_every_configuration_has():

@@ -204,13 +204,14 @@ def _no_spread_note(keys, scores, spread: dict[tuple, float] | None) -> str:
     )
 
 
-def _same_note(est: stats.Estimate) -> str:
-    """Where a contrast has seeds but no interval: it is the same on every common seed."""
+def _same_note(est: stats.Estimate, where: str) -> str:
+    """Where a contrast has seeds but no interval: it is the same on every common seed. Names
+    the cell, as a claim's reason quotes its first cell note."""
     if est.n < 2 or est.has_interval:
         return ""
     return (
-        f"the contrast is {est.value:.3g} on each of its {est.n} common seeds: no spread, "
-        "no interval"
+        f"the contrast of {where} is {est.value:.3g} on each of its {est.n} common seeds: "
+        "no spread, no interval"
     )
 
 
@@ -383,7 +384,9 @@ def evaluate(c: Comparison, scores, diverged, score: str, spread=None) -> Cell:
         p_support,
         p_contradict,
         sum(diverged.get(k, 0) for k, _ in c.terms),
-        note="; ".join(n for n in (_no_spread_note(keys, scores, spread), _same_note(est)) if n),
+        note="; ".join(
+            n for n in (_no_spread_note(keys, scores, spread), _same_note(est, c.where)) if n
+        ),
         comparison=c,
         samples={k: scores[k] for k, _ in c.terms},
         spread=spread,
