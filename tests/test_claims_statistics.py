@@ -156,6 +156,15 @@ def test_seed_matrix_keeps_the_seeds_every_configuration_has():
     ]
 
 
+def test_configurations_without_a_common_seed_get_no_verdict():
+    # Seeds 0-1 against seeds 2-3 (a group run on other seeds): nothing to compare seed by seed.
+    a, b = pd.Series([1.0, 2.0], index=[0, 1]), pd.Series([3.0, 4.0], index=[2, 3])
+    assert claims.seed_matrix({"a": a, "b": b}, ["a", "b"]).shape == (0, 2)
+    comparison = claims.Comparison(3, "w", "S(a) - S(b)", (("a", 1.0), ("b", -1.0)), "below", 1, 1)
+    cell = claims.evaluate(comparison, {"a": a, "b": b}, {}, "final return")
+    assert cell.estimate.n == 0 and cell.verdict == "too few seeds (n = 0)"
+
+
 def test_the_percentile_bootstrap_does_not_cover_at_three_seeds():
     """Why it is not used: 10 distinct resamples of 3 seeds; its 95% interval covers far less."""
     rng = np.random.default_rng(RNG_SEED)

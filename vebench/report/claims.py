@@ -143,8 +143,7 @@ def seed_matrix(samples: dict, keys: Sequence[tuple]) -> np.ndarray:
     seed order) of the S seeds every configuration has a finite score for. samples: config key
     -> scores indexed by seed (a plain array: its i-th value is seed i's)."""
     columns = [pd.Series(samples[k], dtype=float).rename(i) for i, k in enumerate(keys)]
-    frame = pd.concat(columns, axis=1, join="inner").dropna().sort_index()
-    return frame.to_numpy(float).reshape(len(frame), len(keys))
+    return stats.common_seeds(pd.concat(columns, axis=1, join="inner").sort_index().to_numpy())
 
 
 def _finite(values) -> np.ndarray:

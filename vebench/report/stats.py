@@ -132,15 +132,29 @@ def trimmed_mean_se(x: np.ndarray, sd: float | None = None) -> tuple[float, floa
     return float(iqm(x)), se, df
 
 
+def borrowed_sd(sample: np.ndarray, sd: float) -> float | None:
+    """`sd` where `sample` has no spread of its own (all values equal) and `sd` is a usable
+    spread from elsewhere (finite, > 0); None where the sample keeps its own."""
+    return sd if np.ptp(sample) == 0 and np.isfinite(sd) and sd > 0 else None
+
+
+def winsorized_columns(values: np.ndarray) -> np.ndarray:
+    """values: [S seeds, K configurations]; each column winsorized at the ends the IQM trims
+    (g = floor(0.25 S) values per end, in the column's own order), rows kept in seed order."""
+    values = np.asarray(values, float)
+    s = values.shape[0]
+    g = int(np.floor(TRIM * s))
+    ordered = np.sort(values, axis=0)
+    return np.clip(values, ordered[g], ordered[s - 1 - g])
+
+
 def winsorized_sd(x: np.ndarray) -> float:
     """Standard deviation (ddof 1) of `x` winsorized at the ends the IQM trims (g = floor(0.25
     n) values per end); NaN with fewer than two values."""
-    x = np.sort(np.asarray(x, float))
-    n = len(x)
-    if n < 2:
+    x = np.asarray(x, float)
+    if len(x) < 2:
         return float("nan")
-    g = int(np.floor(TRIM * n))
-    return float(np.std(np.clip(x, x[g], x[n - 1 - g]), ddof=1))
+    return float(np.std(winsorized_columns(x[:, None]), ddof=1))
 
 
 def yuen_se(sd: float, n: int) -> tuple[float, float]:
@@ -180,9 +194,7 @@ def contrast(
         return Estimate(float("nan"), float("nan"), float("nan"), 0)
     fallback = [float("nan")] * len(samples) if no_spread_sd is None else list(no_spread_sd)
     parts = [
-        (float(s.mean()), np.nan, np.nan)
-        if len(s) < 2
-        else trimmed_mean_se(s, sd if np.ptp(s) == 0 and np.isfinite(sd) and sd > 0 else None)
+        (float(s.mean()), np.nan, np.nan) if len(s) < 2 else trimmed_mean_se(s, borrowed_sd(s, sd))
         for s, sd in zip(samples, fallback, strict=True)
     ]
     value = float(sum(w * m for w, (m, _, _) in zip(weights, parts, strict=True)))
@@ -200,14 +212,12 @@ def contrast(
     return Estimate(value, value - half, value + half, n, float(np.sqrt(var)), df)
 
 
-def winsorized_columns(values: np.ndarray) -> np.ndarray:
-    """values: [S seeds, K configurations]; each column winsorized at the ends the IQM trims
-    (g = floor(0.25 S) values per end, in the column's own order), rows kept in seed order."""
+def common_seeds(values: np.ndarray) -> np.ndarray:
+    """values: [S, K] (or [S]: one configuration) -> [S', K], the rows (seeds) finite in every
+    column; a seed missing in one configuration leaves every contrast of it."""
     values = np.asarray(values, float)
-    s = values.shape[0]
-    g = int(np.floor(TRIM * s))
-    ordered = np.sort(values, axis=0)
-    return np.clip(values, ordered[g], ordered[s - 1 - g])
+    values = values[:, None] if values.ndim == 1 else values
+    return values[np.isfinite(values).all(axis=1)]
 
 
 def _blocked_unit_variance(
@@ -217,10 +227,9 @@ def _blocked_unit_variance(
     column without spread (all seeds equal) takes its no_spread_sd^2 as its variance (and no
     covariance: it shows none). values: [S, K] with S >= 2."""
     cov = np.atleast_2d(np.cov(winsorized_columns(values), rowvar=False, ddof=1))
-    if no_spread_sd is not None:
-        for k, sd in enumerate(no_spread_sd):
-            if np.ptp(values[:, k]) == 0 and np.isfinite(sd) and sd > 0:
-                cov[k, k] = sd**2
+    for k, sd in enumerate(no_spread_sd if no_spread_sd is not None else ()):
+        if (borrowed := borrowed_sd(values[:, k], sd)) is not None:
+            cov[k, k] = borrowed**2
     return float(weights @ cov @ weights)
 
 
@@ -241,8 +250,7 @@ def blocked_contrast(
     standard deviation to use where its scores are all equal (NaN: none), as in `contrast`.
     Where the contrast still has no spread there is no interval, or with no_spread_sd None a
     zero-width one."""
-    values = np.asarray(values, float).reshape(len(values), -1)
-    values = values[np.isfinite(values).all(axis=1)]
+    values = common_seeds(values)
     n = values.shape[0]
     w = np.asarray(weights, float)
     if n == 0:
@@ -288,8 +296,7 @@ def seeds_for_power(
     +-threshold. None when no n <= max_n is enough, when the value sits on the bound, or when
     the contrast has no spread to project (fewer than two common seeds, or none and no
     no_spread_sd)."""
-    values = np.asarray(values, float).reshape(len(values), -1)
-    values = values[np.isfinite(values).all(axis=1)]
+    values = common_seeds(values)
     if values.shape[0] < 2:
         return None
     w = np.asarray(weights, float)
