@@ -313,6 +313,31 @@ def test_a_cell_of_flat_configurations_says_whose_spread_it_used():
     assert pool.verdict == "inconclusive"
 
 
+def test_the_no_spread_note_judges_the_common_seeds_the_statistic_uses():
+    # The H = 1 configuration has a fourth seed that its partner lacks. On the common seeds 0-2
+    # it is flat (250 each), so the statistic borrows the DDPG spread for it: the note says so
+    # although its own four seeds have spread. The H = 10 one has spread on seeds 0-2.
+    hi, lo = ("ip", "ddpg", "actor", "oracle", 1, 1), ("ip", "ddpg", "actor", "oracle", 1, 10)
+    world = dict(NO_SPREAD_WORLD)
+    world[hi] = pd.Series([250.0, 250.0, 250.0, 4.0], index=[0, 1, 2, 3])
+    world[lo] = pd.Series(BIMODAL_LO, index=[0, 1, 2])
+    comparison = claims.Comparison(
+        5, "ip: DDPG AE", "S(H=10) - S(H=1)", ((lo, 1.0), (hi, -1.0)), "below", 0.0, 250.0
+    )
+    spread = claims.pooled_sd(world)
+    cell = claims.evaluate(comparison, world, {}, "final return", spread)
+    assert cell.estimate.n == 3
+    assert cell.note.startswith("1 of 2 configurations without spread (all common seeds equal)")
+    sd = spread[("ip", "ddpg")]
+    assert f"sd {sd:.3g}" in cell.note
+    # It is the borrowed spread that is in the interval: var(BIMODAL_LO) + sd^2 (no
+    # covariance with a flat column), se^2 = 2 (var + sd^2) / 6.
+    expected = np.sqrt(2 * (np.var(BIMODAL_LO, ddof=1) + sd**2) / 6)
+    assert cell.estimate.se == pytest.approx(expected)
+    # Without a spread to borrow the note is silent.
+    assert claims.evaluate(comparison, world, {}, "final return").note == ""
+
+
 # Seeds 0-2 of two configurations; the per-seed differences 3, 2, 4 have variance 1.
 A_HIGH, A_LOW = np.array([4.0, 5.0, 6.0]), np.array([1.0, 3.0, 2.0])
 HIGH_LOW = np.c_[A_HIGH, A_LOW]

@@ -186,11 +186,12 @@ def _no_spread_sd(keys, spread: dict[tuple, float] | None) -> list[float] | None
     return [spread.get(k[:2], float("nan")) for k in keys]
 
 
-def _no_spread_note(keys, scores, spread: dict[tuple, float] | None) -> str:
-    """Which of a contrast's configurations had no spread of their own, and what they used."""
-    if spread is None:
+def _no_spread_note(keys, values: np.ndarray, spread: dict[tuple, float] | None) -> str:
+    """Which of a contrast's configurations have no spread on its common seeds (values: the
+    [S, K] `seed_matrix` the statistic is computed on, S >= 2), and whose spread they use."""
+    if spread is None or len(values) < 2:
         return ""
-    flat = [k for k in keys if len(v := _finite(scores[k])) > 1 and np.ptp(v) == 0]
+    flat = [k for k, column in zip(keys, values.T, strict=True) if np.ptp(column) == 0]
     if not flat:
         return ""
     groups = sorted({k[:2] for k in flat})
@@ -198,8 +199,8 @@ def _no_spread_note(keys, scores, spread: dict[tuple, float] | None) -> str:
         f"{a.upper()} on {s}: sd {spread.get((s, a), float('nan')):.3g}" for s, a in groups
     )
     return (
-        f"{len(flat)} of {len(keys)} configurations without spread (all seeds equal) use the "
-        f"pooled spread of their agent's configurations ({used})"
+        f"{len(flat)} of {len(keys)} configurations without spread (all common seeds equal) use "
+        f"the pooled spread of their agent's configurations ({used})"
     )
 
 
@@ -369,9 +370,8 @@ def evaluate(c: Comparison, scores, diverged, score: str, spread=None) -> Cell:
     """The cell of comparison `c`. spread: `pooled_sd(scores)`, for configurations whose seeds
     all score the same (None: their zero spread is used as it is)."""
     keys = [k for k, _ in c.terms]
-    est = stats.blocked_contrast(
-        seed_matrix(scores, keys), [w for _, w in c.terms], _no_spread_sd(keys, spread)
-    )
+    values = seed_matrix(scores, keys)
+    est = stats.blocked_contrast(values, [w for _, w in c.terms], _no_spread_sd(keys, spread))
     p_support, p_contradict = p_values(est, c.kind, c.threshold)
     return Cell(
         c.claim,
@@ -384,7 +384,7 @@ def evaluate(c: Comparison, scores, diverged, score: str, spread=None) -> Cell:
         p_contradict,
         sum(diverged.get(k, 0) for k, _ in c.terms),
         note="; ".join(
-            n for n in (_no_spread_note(keys, scores, spread), _same_note(est, c.where)) if n
+            n for n in (_no_spread_note(keys, values, spread), _same_note(est, c.where)) if n
         ),
         comparison=c,
         samples={k: scores[k] for k, _ in c.terms},
