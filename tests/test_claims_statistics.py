@@ -435,3 +435,30 @@ def test_a_vanished_gradient_spread_is_a_measurement_by_hand():
     assert cell.estimate.value == pytest.approx(-2.426015, abs=1e-6)
     assert cell.note.startswith("1 run(s) whose actor gradient vanished")
     assert cell.verdict == "too few seeds (n = 2)"
+
+
+def test_a_claim_of_two_halves_gives_each_half_in_its_reason():
+    # Three runs, one checkpoint each, targets at H = 0 and H = 30. The variance grows by
+    # e^1, e^2, e^3 (log ratios 1, 2, 3: mean 2, sd 1, interval 2 +- 4.302653 / sqrt(3) =
+    # [-0.484, 4.484], across 0); the mean moves from 10 to 5, 6, 4 (relative changes 0.5, 0.4,
+    # 0.6: 0.5 +- 4.302653 * 0.1 / sqrt(3) = [0.252, 0.748], above the margin 0.1).
+    rows = []
+    for seed, mean_30 in enumerate((5.0, 6.0, 4.0)):
+        for h, var, mean in ((0, 1.0, 10.0), (30, float(np.exp(seed + 1)), mean_30)):
+            for kind, value in (("target_var", var), ("target_mean", mean), ("wasserstein", 1.0)):
+                rows.append(
+                    dict(setting="ip", run_id=f"r{seed}", seed=seed, env_step=1000, h=h)
+                    | dict(kind=kind, value=value)
+                )
+    cells = claims.target_cells(pd.DataFrame(rows))
+    seven = [c for c in cells if c.claim == 7]
+    assert claims.claim_verdict(seven) == ("contradicted", None)
+    row = claims.table(cells).set_index("claim").loc[7]
+    assert row.verdict == "contradicted"
+    # Each half as it is pooled: oriented so that the claim holds above its threshold (the
+    # mean half, a 'below 0.1' cell, negated).
+    assert row.reason == (
+        "the mean half contradicted, pooled -0.500 [-0.748, -0.252] (claim's side: above -0.1); "
+        "the variance half inconclusive, pooled 2.000 [-0.484, 4.484] (claim's side: above 0) "
+        "(the claim needs both)"
+    )

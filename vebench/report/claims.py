@@ -821,6 +821,16 @@ def reason(verdict: str, pool: Cell | None, cells: list[Cell]) -> str:
         return "no configuration pair this claim compares was run"
     if verdict.startswith("too few seeds"):
         return f"fewer than {MIN_SEEDS} seeds in the configurations compared"
+    pools = _pools_by_part(cells)
+    if pool is None and len(pools) > 1:
+        halves = "; ".join(
+            f"the {part} half {half.verdict}, pooled {half.estimate.text(3)} (claim's side: "
+            f"{half.comparison.kind} {half.comparison.threshold:.3g})"
+            if half is not None
+            else f"the {part} half without a cell of {MIN_SEEDS} seeds"
+            for part, half in pools.items()
+        )
+        return f"{halves} (the claim needs both)"
     if pool is None:
         return f"{sum(c.verdict == 'supported' for c in cells)} of {len(cells)} cells support"
     side = {
