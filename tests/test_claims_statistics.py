@@ -309,6 +309,7 @@ def test_a_cell_of_flat_configurations_says_whose_spread_it_used():
     # The pooled test over this one cell (oriented: negated, over the scale 250) borrows the
     # same spread.
     pool = claims.pooled([cell])
+    assert pool.where == "pooled over 1 cell"
     assert pool.estimate.lo == pytest.approx((246.0 - 352.8175) / 250.0, abs=1e-5)
     assert pool.verdict == "inconclusive"
 

@@ -437,7 +437,7 @@ def pooled(cells: list[Cell]) -> Cell | None:
     threshold = float(np.mean(thresholds))
     kind = "within" if within else "above"
     p_support, p_contradict = p_values(est, kind, threshold)
-    where = f"pooled over {len(usable)} cells"
+    where = f"pooled over {len(usable)} cell{'s' if len(usable) > 1 else ''}"
     statistic = f"mean of the oriented contrast / return scale ({kind} {threshold:.3g})"
     terms = tuple((k, weights[k]) for k in keys)
     return Cell(
