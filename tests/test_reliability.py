@@ -431,7 +431,9 @@ def test_a_wheel_installs_and_finds_its_suites(tmp_path):
         [
             str(python),
             "-c",
-            "import vebench, vebench.suite as s, vebench.results as r;"
+            # vebench.report.write imports every report module: a subpackage left out of
+            # pyproject's packages fails here.
+            "import vebench, vebench.suite as s, vebench.results as r, vebench.report.write;"
             "print(vebench.__file__); print(s.available()); print(r.source_commit())",
         ],
         capture_output=True,

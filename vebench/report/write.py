@@ -203,7 +203,7 @@ def build(res: data.Results, source: str) -> Report:
         "out, and counted apart), "
         "seeds_for_power = the seeds per configuration the pooled test would need to decide "
         f"with {stats.POWER:.0%} power were the observed effect and spreads the truth (a "
-        "projection for planning, not a result) (vebench/report/claims.py)",
+        "projection for planning, not a result) (vebench/report/claims/)",
     )
     rep.tables["claims_cells"] = (
         claims.cells_table(cells),
