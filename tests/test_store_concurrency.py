@@ -245,6 +245,45 @@ def test_status_counts_runs_by_state_from_store_claims_and_jobs(
     assert text.splitlines()[1].startswith("suite tiny, scale smoke: 4 runs: 2 complete")
 
 
+def test_status_sees_a_group_run_with_other_seeds_by_its_runs(
+    tiny, reference, tmp_path, monkeypatch
+):
+    """`vebench run ... --seeds 1` trains group 2's second seed as a group of its own (another
+    key in DIR/.work): its claim makes that run running and leaves the other missing; a Slurm
+    job of the one-seed group makes it queued."""
+    import dataclasses
+    import shutil
+
+    from vebench import slurm, status
+    from vebench import suite as suites
+    from vebench.group import describe, group_key
+
+    ref, _ = reference
+    out = tmp_path / "s"
+    shutil.copytree(ref, out)
+    g1, g2 = suites.load(str(tiny)).scale("smoke").groups
+    for rid in g2.run_ids():
+        (out / "runs" / f"{rid}.json").unlink()
+    results.consolidate(out)
+    one = dataclasses.replace(g2, seeds=g2.seeds[1:])
+    assert group_key(one) != group_key(g2) and one.run_ids() == g2.run_ids()[1:]
+    work = locks.group_dir(out, group_key(one))
+    with locks.claim_group(out, group_key(one)):
+        results.atomic_write(work / "group.json", json.dumps(describe(one, {"scale": "smoke"})))
+        (st,), _ = status.store_status(out)
+        assert st.counts["running"] == 1 and st.counts["missing"] == 1, st.counts
+        assert st.details == [f"  running: {g2.label}: {os.uname().nodename} pid {os.getpid()}"]
+    record = {"job_id": "8_0", "stderr": "/logs/8_0.err", "suite": "tiny", "scale": "smoke"}
+    record["run_ids"] = one.run_ids()
+    results.atomic_write(work / "slurm.json", json.dumps(record))
+    with monkeypatch.context() as patch:
+        patch.setattr(slurm, "job_states", lambda ids: dict.fromkeys(ids, "PENDING"))
+        patch.setattr(status.shutil, "which", lambda name: "/usr/bin/" + name)
+        (st,), _ = status.store_status(out)
+    assert st.counts["queued"] == 1 and st.counts["missing"] == 1, st.counts
+    assert st.details == [f"  queued: {g2.label}: Slurm job 8_0 PENDING"]
+
+
 def test_status_reads_the_plan_of_a_packaged_suite_recorded_from_a_removed_checkout(
     tiny, reference, tmp_path, monkeypatch
 ):

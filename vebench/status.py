@@ -3,10 +3,11 @@ claims and, for groups submitted to Slurm, the scheduler.
 
 A run is, in this order of precedence:
 - complete / diverged: its record is in the store (a diverged run is a result);
-- running: its group is claimed by a live process (a local runner, a worker, a Slurm job), or
-  its group's Slurm job is running;
-- queued: its group's Slurm job is pending (or requeued);
-- failed: its record says failed, or its group's last Slurm job ended without finishing it
+- running: a group that trains it is claimed by a live process (a local runner, a worker, a
+  Slurm job), or that group's Slurm job is running. The group is the scale's or one of other
+  seeds (`vebench run --seeds 2` trains seed 2 as a group of its own): runs are matched by id;
+- queued: that group's Slurm job is pending (or requeued);
+- failed: its record says failed, or that group's last Slurm job ended without finishing it
   (cancelled, timed out for good, failed, out of memory);
 - missing: none of these (not run yet, or damaged: see `vebench verify`).
 """
@@ -64,6 +65,24 @@ def _work_records(out: Path) -> list[dict]:
     return records
 
 
+def _runs_in_flight(out: Path, records: list[dict]) -> tuple[dict[str, dict], dict[str, dict]]:
+    """run id -> the holder of the live claim on a group that trains it, and run id -> the
+    Slurm job record of a group that trains it. By run, not by group: a group run with
+    `--seeds` (seed 2 alone, or seeds 3-9) is a group of its own beside the scale's plan."""
+    holders: dict[str, dict] = {}
+    for rec in records:
+        if rec["kind"] == "group" and (holder := locks.claim_holder(out, rec["key"])) is not None:
+            for run_id in rec.get("run_ids", []):
+                holders.setdefault(run_id, holder)
+    jobs = {
+        run_id: rec
+        for rec in records
+        if rec["kind"] == "slurm"
+        for run_id in rec.get("run_ids", [])
+    }
+    return holders, jobs
+
+
 def _scheduler_states(jobs: list[str]) -> tuple[dict[str, str], str]:
     """Job states from Slurm, and a note when they cannot be read."""
     if not jobs:
@@ -84,8 +103,9 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
     out = Path(out)
     store = results.read_store(out)
     records = _work_records(out)
-    jobs = {r["key"]: r for r in records if r["kind"] == "slurm"}
-    states, note = _scheduler_states([r["job_id"] for r in jobs.values()])
+    run_holders, run_jobs = _runs_in_flight(out, records)
+    jobs_by_key = {r["key"]: r for r in records if r["kind"] == "slurm"}
+    states, note = _scheduler_states(sorted({r["job_id"] for r in records if r["kind"] == "slurm"}))
     statuses = []
     for (suite, scale), source in sorted(_suite_scales(store, records).items()):
         counts = dict.fromkeys(STATES, 0)
@@ -99,21 +119,28 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
             statuses.append(ScaleStatus(suite, scale, counts, details, f"plan unknown: {exc}"))
             continue
         for g in groups:
-            key = group_key(g)
-            holder = locks.claim_holder(out, key)
-            job = jobs.get(key)
-            state = states.get(job["job_id"]) if job else None
+            # The claim or job of any group training the run, else the group's own (a claim
+            # is held before its group.json is written; a job record may lack run ids).
+            group_holder = locks.claim_holder(out, group_key(g))
+            group_job = jobs_by_key.get(group_key(g))
+            holder = job = state = None
             group_counts = dict.fromkeys(STATES, 0)
             for rid in g.run_ids():
                 row = store.rows.get(rid)
+                run_holder = run_holders.get(rid) or group_holder
+                run_job = run_jobs.get(rid) or group_job
+                run_state = states.get(run_job["job_id"]) if run_job else None
+                holder = holder or run_holder
+                if job is None and run_job is not None:
+                    job, state = run_job, run_state
                 if row is not None and row["status"] in ("complete", "diverged"):
                     s = row["status"]
-                elif holder is not None or state == "RUNNING":
+                elif run_holder is not None or run_state == "RUNNING":
                     s = "running"
-                elif state in slurm.ACTIVE:
+                elif run_state in slurm.ACTIVE:
                     s = "queued"
                 elif (row is not None and row["status"] == "failed") or (
-                    state in slurm.ENDED_UNFINISHED
+                    run_state in slurm.ENDED_UNFINISHED
                 ):
                     s = "failed"
                 else:
