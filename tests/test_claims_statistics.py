@@ -463,3 +463,30 @@ def test_a_claim_of_two_halves_gives_each_half_in_its_reason():
         "the variance half inconclusive, pooled 2.000 [-0.484, 4.484] (claim's side: above 0) "
         "(the claim needs both)"
     )
+
+
+def test_a_curve_short_of_the_long_horizons_does_not_test_the_long_horizon_claims():
+    # SAC-AE oracle run at H = 1 and 3 only (a study in progress): the paper's claims 4 and 8
+    # are about its longer horizons (H >= 10), where it says AE degrades, so no cell; once
+    # H = 10 is in, the cell compares H = 10 with H = 1.
+    def key(h):
+        return ("ip", "sac", "actor", "oracle", 1, h)
+
+    seeds = pd.Series([1.0, 2.0, 3.0], index=[0, 1, 2])
+    short = {key(1): seeds, key(3): seeds + 1}
+    scale = {"ip": 250.0}
+    assert [c for c in claims.comparisons(short, scale) if c.claim == 4] == []
+    (cell,) = [c for c in claims.comparisons({**short, key(10): seeds}, scale) if c.claim == 4]
+    assert cell.statistic == "S(H=10) - S(H=1)"
+    assert [k for k, _ in cell.terms] == [key(10), key(1)]
+    # Claim 8's gradient cells follow the same rule.
+    runs = pd.DataFrame(
+        [(f"r{h}{s}", s, *key(h)) for h in (1, 3, 10) for s in range(3)],
+        columns=["run_id", "seed", *claims.CONFIG],
+    )
+    metrics = pd.DataFrame(
+        [(r, "actor_grad_std", 1.0 + s) for r, s in zip(runs.run_id, runs.seed, strict=True)],
+        columns=["run_id", "metric", "value"],
+    )
+    assert claims.gradient_cells(runs[runs.horizon < 10], metrics) == []
+    assert [c.where for c in claims.gradient_cells(runs, metrics)] == ["ip: SAC AE oracle (actor)"]

@@ -19,7 +19,7 @@ from vebench.report.claims.cells import (
     Comparison,
     evaluate,
 )
-from vebench.report.claims.returns import config_label, horizon_curves
+from vebench.report.claims.returns import config_label, horizon_curves, long_curve_horizons
 
 GRADIENT_FLAT = float(np.log(2.0))  # "flat": the critic's spread changes by less than 2x
 
@@ -69,9 +69,9 @@ def _vanished_note(keys, vanished: dict, part: str) -> str:
 
 
 def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
-    """Per AE curve with two H > 0, the log of each run's mean over training of its gradient
-    std (`per_run_log_spread`): the actor's at Hmax minus at Hmin above 0 (it grows), the
-    critic's within +-log 2 (flat)."""
+    """Per AE curve with two H > 0 reaching `returns.LONG_H`, the log of each run's mean over
+    training of its gradient std (`per_run_log_spread`): the actor's at Hmax minus at Hmin
+    above 0 (it grows), the critic's within +-log 2 (flat)."""
     cells = []
     for metric, part, kind, threshold in (
         ("actor_grad_std", "actor", "above", 0.0),
@@ -80,8 +80,8 @@ def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
         per_run, vanished = per_run_log_spread(metrics[metrics.metric == metric], runs)
         for agent in ("sac", "ddpg"):
             for key, curve in horizon_curves(per_run, agent, ("actor",)).items():
-                hs = [h for h in curve if h > 0]
-                if len(hs) < 2:
+                hs = long_curve_horizons(curve)
+                if hs is None:
                     continue
                 terms = ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0))
                 c = Comparison(

@@ -24,6 +24,11 @@ from vebench.report.claims.cells import (
 from vebench.report.data import ROW_LABEL, h0_sources
 
 PAPER_PEAK_H = 5  # "close to all variants of SAC reach their peak performance for H = 5"
+# The paper's "longer horizons", at which AE degrades (claims 4, 5) and its actor gradient's
+# spread explodes (claim 8), are the long end of its grid H = 0, 1, 3, 5, 10, 20, 30; "for
+# shorter horizons, the performance is comparable". A curve not yet run that far (H = 1, 3 of
+# a study in progress) does not test those claims.
+LONG_H = 10
 
 
 def scores_by_config(runs: pd.DataFrame, score: str) -> dict[tuple, pd.Series]:
@@ -106,12 +111,20 @@ def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
     return out
 
 
+def long_curve_horizons(curve: dict[int, tuple]) -> list[int] | None:
+    """The H > 0 of a horizon curve (`horizon_curves`), shortest first, where it has two and
+    reaches `LONG_H`; else None."""
+    hs = [h for h in curve if h > 0]
+    return hs if len(hs) >= 2 and hs[-1] >= LONG_H else None
+
+
 def degradation(scores, scale, agent: str, claim: int, models) -> list[Comparison]:
-    """Per AE curve with two H > 0: S(Hmax) - S(Hmin) < 0 (Hmin: the shortest H > 0)."""
+    """Per AE curve with two H > 0 reaching `LONG_H`: S(Hmax) - S(Hmin) < 0 (Hmin: the shortest
+    H > 0)."""
     out = []
     for key, curve in horizon_curves(scores, agent, ("actor",)).items():
-        hs = [h for h in curve if h > 0]
-        if len(hs) < 2 or key[3] not in models:
+        hs = long_curve_horizons(curve)
+        if hs is None or key[3] not in models:
             continue
         terms = ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0))
         out.append(
