@@ -282,6 +282,21 @@ def test_status_sees_a_group_run_with_other_seeds_by_its_runs(
         (st,), _ = status.store_status(out)
     assert st.counts["queued"] == 1 and st.counts["missing"] == 1, st.counts
     assert st.details == [f"  queued: {g2.label}: Slurm job 8_0 PENDING"]
+    # The whole group submitted later, and that one-seed job cancelled: the run shared by both
+    # follows the live job, whichever record is read first.
+    record = {"job_id": "9_0", "stderr": "/logs/9_0.err", "suite": "tiny", "scale": "smoke"}
+    record["run_ids"] = g2.run_ids()
+    results.atomic_write(locks.group_dir(out, group_key(g2)) / "slurm.json", json.dumps(record))
+    for live in ("9_0", "8_0"):
+        job_states = {"9_0": "RUNNING", "8_0": "CANCELLED"}
+        if live == "8_0":
+            job_states = {"9_0": "CANCELLED", "8_0": "RUNNING"}
+        with monkeypatch.context() as patch:
+            patch.setattr(slurm, "job_states", lambda ids, s=job_states: {i: s[i] for i in ids})
+            patch.setattr(status.shutil, "which", lambda name: "/usr/bin/" + name)
+            (st,), _ = status.store_status(out)
+        counted = {"9_0": (2, 0), "8_0": (1, 1)}[live]  # (running, failed)
+        assert (st.counts["running"], st.counts["failed"]) == counted, (live, st.counts)
 
 
 def test_status_reads_the_plan_of_a_packaged_suite_recorded_from_a_removed_checkout(

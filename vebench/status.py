@@ -65,22 +65,37 @@ def _work_records(out: Path) -> list[dict]:
     return records
 
 
-def _runs_in_flight(out: Path, records: list[dict]) -> tuple[dict[str, dict], dict[str, dict]]:
+def _runs_in_flight(out: Path, records: list[dict]) -> tuple[dict[str, dict], dict[str, list]]:
     """run id -> the holder of the live claim on a group that trains it, and run id -> the
-    Slurm job record of a group that trains it. By run, not by group: a group run with
+    Slurm job records of the groups that train it. By run, not by group: a group run with
     `--seeds` (seed 2 alone, or seeds 3-9) is a group of its own beside the scale's plan."""
     holders: dict[str, dict] = {}
     for rec in records:
         if rec["kind"] == "group" and (holder := locks.claim_holder(out, rec["key"])) is not None:
             for run_id in rec.get("run_ids", []):
                 holders.setdefault(run_id, holder)
-    jobs = {
-        run_id: rec
-        for rec in records
-        if rec["kind"] == "slurm"
-        for run_id in rec.get("run_ids", [])
-    }
+    jobs: dict[str, list] = {}
+    for rec in records:
+        if rec["kind"] == "slurm":
+            for run_id in rec.get("run_ids", []):
+                jobs.setdefault(run_id, []).append(rec)
     return holders, jobs
+
+
+def _current_job(candidates: list[dict], states: dict[str, str]) -> dict | None:
+    """Of the job records naming a run, the one that decides its state: a running job, else a
+    pending one, else the last submitted (an ended job of another group, e.g. a cancelled
+    one-seed group, must not hide a live one)."""
+    from vebench import slurm
+
+    if not candidates:
+        return None
+
+    def rank(rec):
+        state = states.get(rec["job_id"])
+        return (state == "RUNNING", state in slurm.ACTIVE, str(rec.get("submitted_at", "")))
+
+    return max(candidates, key=rank)
 
 
 def _scheduler_states(jobs: list[str]) -> tuple[dict[str, str], str]:
@@ -128,7 +143,7 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
             for rid in g.run_ids():
                 row = store.rows.get(rid)
                 run_holder = run_holders.get(rid) or group_holder
-                run_job = run_jobs.get(rid) or group_job
+                run_job = _current_job(run_jobs.get(rid, []), states) or group_job
                 run_state = states.get(run_job["job_id"]) if run_job else None
                 holder = holder or run_holder
                 if job is None and run_job is not None:
