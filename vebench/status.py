@@ -136,8 +136,9 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
         for g in groups:
             # The claim or job of any group training the run, else the group's own (a claim
             # is held before its group.json is written; a job record may lack run ids).
-            group_holder = locks.claim_holder(out, group_key(g))
-            group_job = jobs_by_key.get(group_key(g))
+            key = group_key(g)
+            group_holder = locks.claim_holder(out, key)
+            group_job = jobs_by_key.get(key)
             holder = job = state = None
             group_counts = dict.fromkeys(STATES, 0)
             for rid in g.run_ids():

@@ -57,10 +57,15 @@ def seeds_needed(cells: list[Cell]) -> str:
     80% power at the observed effects and spreads (the largest over its halves), as text: a
     number, 'more than 100' (`stats.MAX_PLANNED_SEEDS`; also where an estimate sits on its
     threshold), or '' where the claim has no pooled test (timings, too few seeds)."""
-    pools = claim_pools(cells)
-    if not pools:
+    return _seeds_text(_pools_by_part(cells))
+
+
+def _seeds_text(pools: dict[str, Cell | None]) -> str:
+    """`seeds_needed` of a claim's pools (`_pools_by_part`)."""
+    found = [p for p in pools.values() if p is not None]
+    if not found:
         return ""
-    return _planned_text([planned_seeds(p) for p in pools])
+    return _planned_text([planned_seeds(p) for p in found])
 
 
 def _planned_text(needs: list[int | None]) -> str:
@@ -79,6 +84,11 @@ def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
     each half on its own and needs both: supported when both are, contradicted when either is.
     Claim 10 (timings, no intervals): supported when Retrace is faster in every timed cell,
     contradicted when in none, else mixed."""
+    return _verdict(cells, _pools_by_part(cells))
+
+
+def _verdict(cells: list[Cell], pools: dict[str, Cell | None]) -> tuple[str, Cell | None]:
+    """`claim_verdict` of `cells`, whose pools (`_pools_by_part`) the caller has."""
     if not cells:
         return "not enough data", None
     if all(_is_timing(c) for c in cells):
@@ -94,7 +104,6 @@ def claim_verdict(cells: list[Cell]) -> tuple[str, Cell | None]:
     usable = [c for c in cells if c.estimate.n >= MIN_SEEDS]
     if not usable:
         return f"too few seeds (n = {max(c.estimate.n for c in cells)})", None
-    pools = _pools_by_part(cells)
     parts = list(pools)
     if len(parts) == 1:
         pool = pools[parts[0]]
@@ -123,7 +132,8 @@ def table(cells: list[Cell]) -> pd.DataFrame:
         )
         for score in scores:
             mine = [c for c in cells if c.claim == number and c.score == score]
-            verdict, pool = claim_verdict(mine)
+            pools = _pools_by_part(mine)  # each pooled test once per row
+            verdict, pool = _verdict(mine, pools)
             support, contradict = holm_counts(mine)
             decided = [c for c in mine if c.estimate.n >= MIN_SEEDS or _is_timing(c)]
             short = len(mine) - len(decided)
@@ -142,7 +152,7 @@ def table(cells: list[Cell]) -> pd.DataFrame:
             else:
                 evidence = "the results hold no comparison this claim needs"
             notes = [c.note for c in mine if c.note]
-            planned = seeds_needed(mine)
+            planned = _seeds_text(pools)
             rows.append(
                 {
                     "claim": number,
@@ -157,19 +167,21 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                     "diverged": sum(c.diverged for c in used),
                     "seeds_for_power": planned,
                     "evidence": evidence,
-                    "reason": reason(verdict, pool, mine) + (f"; {notes[0]}" if notes else ""),
+                    "reason": reason(verdict, pool, mine, pools)
+                    + (f"; {notes[0]}" if notes else ""),
                 }
             )
     return pd.DataFrame(rows)
 
 
-def reason(verdict: str, pool: Cell | None, cells: list[Cell]) -> str:
-    """One line saying why."""
+def reason(
+    verdict: str, pool: Cell | None, cells: list[Cell], pools: dict[str, Cell | None]
+) -> str:
+    """One line saying why. pools: the claim's pooled tests by half (`_pools_by_part`)."""
     if not cells:
         return "no configuration pair this claim compares was run"
     if verdict.startswith("too few seeds"):
         return f"fewer than {MIN_SEEDS} seeds in the configurations compared"
-    pools = _pools_by_part(cells)
     if pool is None and len(pools) > 1:
         halves = "; ".join(
             f"the {part} half {half.verdict}, pooled {half.estimate.text(3)} (claim's side: "
