@@ -490,3 +490,74 @@ def test_a_curve_short_of_the_long_horizons_does_not_test_the_long_horizon_claim
     )
     assert claims.gradient_cells(runs[runs.horizon < 10], metrics) == []
     assert [c.where for c in claims.gradient_cells(runs, metrics)] == ["ip: SAC AE oracle (actor)"]
+
+
+def test_a_horizon_still_waiting_for_seeds_leaves_its_curve_in_claim_1():
+    # SAC-CE oracle on 3 seeds at H = 0, 1, 3 and on seed 0 alone at H = 5 (a group run a
+    # seed at a time). With H = 5 in, the common seeds would be {0}: the whole curve would
+    # leave claim 1. H = 5 waits; the cell is the contrast over H = 0, 1, 3, per seed
+    # S1 - S0 - (S3 - S1) / 2 = 8, 8, 7.5: mean 7.8333, sd 0.288675, se 0.166667, t(0.975, 2)
+    # = 4.302653, interval 7.8333 +- 0.717109.
+    def key(h):
+        return ("cp", "sac", "critic" if h else "none", "oracle" if h else "none", 1, h)
+
+    seeds = [0, 1, 2]
+    scores = {
+        key(0): pd.Series([0.0, 1.0, 2.0], index=seeds),
+        key(1): pd.Series([10.0, 11.0, 12.0], index=seeds),
+        key(3): pd.Series([14.0, 15.0, 17.0], index=seeds),
+        key(5): pd.Series([40.0], index=[0]),
+    }
+    (c,) = [c for c in claims.comparisons(scores, {"cp": 100.0}) if c.claim == 1]
+    assert [k for k, _ in c.terms] == [key(0), key(1), key(3)]
+    assert c.statistic.endswith("(H = 0,1,3); H=5 waits (1 of 3 seeds)")
+    cell = claims.evaluate(c, scores, {}, "final return")
+    assert cell.estimate.n == 3
+    assert cell.estimate.value == pytest.approx(7.833333, abs=1e-6)
+    assert (cell.estimate.lo, cell.estimate.hi) == pytest.approx((7.116224, 8.550442), abs=1e-5)
+    assert cell.verdict == "supported"
+    # A diverged run is a recorded run: H = 5 with seeds 1 and 2 diverged (NaN) stays in.
+    scores[key(5)] = pd.Series([40.0, np.nan, np.nan], index=seeds)
+    (c,) = [c for c in claims.comparisons(scores, {"cp": 100.0}) if c.claim == 1]
+    assert [k for k, _ in c.terms] == [key(0), key(1), key(3), key(5)]
+    assert "waits" not in c.statistic
+
+
+def test_claim_4_compares_the_longest_settled_horizon():
+    # SAC-AE oracle on 3 seeds at H = 1, 3, 10 and seed 0 alone at H = 20: the cell compares
+    # H = 10 with H = 1 and names H = 20 as waiting. With H = 10 itself on one seed, the
+    # settled curve no longer reaches the long horizons: the cell keeps H = 10 (too few seeds,
+    # so it is counted as left out) rather than vanish.
+    def key(h):
+        return ("ip", "sac", "actor", "oracle", 1, h)
+
+    seeds = pd.Series([1.0, 2.0, 3.0], index=[0, 1, 2])
+    scale = {"ip": 250.0}
+    scores = {key(1): seeds, key(3): seeds, key(10): seeds - 1, key(20): seeds.iloc[:1]}
+    (cell,) = [c for c in claims.comparisons(scores, scale) if c.claim == 4]
+    assert cell.statistic == "S(H=10) - S(H=1); H=20 waits (1 of 3 seeds)"
+    del scores[key(20)]
+    scores[key(10)] = seeds.iloc[:1]
+    (cell,) = [c for c in claims.comparisons(scores, scale) if c.claim == 4]
+    assert cell.statistic == "S(H=10) - S(H=1)"
+    assert claims.evaluate(cell, scores, {}, "final return").verdict == "too few seeds (n = 1)"
+
+
+def test_a_claims_row_names_the_cell_its_note_comes_from():
+    # Two CE oracle curves (settings a and b); each claim-1 cell carries its own peak note.
+    # The claim's row quotes the first and names it, and counts the other.
+    rows = []
+    for setting, gains in (("a", (0.0, 10.0, 12.0)), ("b", (0.0, 5.0, 9.0))):
+        for i, (h, s) in enumerate(zip((0, 1, 3), gains, strict=True)):
+            exp, model = ("critic", "oracle") if h else ("none", "none")
+            for seed, noise in enumerate(((0.0, 0.5, 1.0), (1.0, 3.0, 2.0), (2.0, 1.0, 4.0))):
+                rows.append((setting, "sac", exp, model, 1, h, seed, s + noise[i], 0.0))
+    runs = pd.DataFrame(rows, columns=[*claims.CONFIG, "seed", "final", "auc"])
+    runs["status"] = "complete"
+    cells = [c for c in claims.return_cells(runs) if c.claim == 1 and c.score == "final return"]
+    assert [c.note.split(" (")[0] for c in cells] == ["peak at H = 3", "peak at H = 3"]
+    table = claims.table(cells)
+    (reason,) = table[(table.claim == 1) & (table.score == "final return")].reason
+    assert reason.endswith(
+        f"; a: SAC CE oracle: {cells[0].note} (the notes of 1 more cell: claims_cells)"
+    )

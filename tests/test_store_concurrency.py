@@ -245,6 +245,23 @@ def test_status_counts_runs_by_state_from_store_claims_and_jobs(
     assert text.splitlines()[1].startswith("suite tiny, scale smoke: 4 runs: 2 complete")
 
 
+def _store_without_group_2(tiny, reference, tmp_path):
+    """A copy of the tiny suite's reference store without the runs of its group 2, and that
+    group."""
+    import shutil
+
+    from vebench import suite as suites
+
+    ref, _ = reference
+    out = tmp_path / "s"
+    shutil.copytree(ref, out)
+    _, g2 = suites.load(str(tiny)).scale("smoke").groups
+    for rid in g2.run_ids():
+        (out / "runs" / f"{rid}.json").unlink()
+    results.consolidate(out)
+    return out, g2
+
+
 def test_status_sees_a_group_run_with_other_seeds_by_its_runs(
     tiny, reference, tmp_path, monkeypatch
 ):
@@ -252,19 +269,11 @@ def test_status_sees_a_group_run_with_other_seeds_by_its_runs(
     key in DIR/.work): its claim makes that run running and leaves the other missing; a Slurm
     job of the one-seed group makes it queued."""
     import dataclasses
-    import shutil
 
     from vebench import slurm, status
-    from vebench import suite as suites
     from vebench.group import describe, group_key
 
-    ref, _ = reference
-    out = tmp_path / "s"
-    shutil.copytree(ref, out)
-    g1, g2 = suites.load(str(tiny)).scale("smoke").groups
-    for rid in g2.run_ids():
-        (out / "runs" / f"{rid}.json").unlink()
-    results.consolidate(out)
+    out, g2 = _store_without_group_2(tiny, reference, tmp_path)
     one = dataclasses.replace(g2, seeds=g2.seeds[1:])
     assert group_key(one) != group_key(g2) and one.run_ids() == g2.run_ids()[1:]
     work = locks.group_dir(out, group_key(one))
@@ -297,6 +306,48 @@ def test_status_sees_a_group_run_with_other_seeds_by_its_runs(
             (st,), _ = status.store_status(out)
         counted = {"9_0": (2, 0), "8_0": (1, 1)}[live]  # (running, failed)
         assert (st.counts["running"], st.counts["failed"]) == counted, (live, st.counts)
+
+
+def test_a_group_leaves_a_run_a_one_seed_group_is_training_to_it(
+    tiny, reference, tmp_path, monkeypatch
+):
+    """Group 2 of the tiny suite (seeds 0, 1) with both runs missing, and a live claim on the
+    one-seed group of its seed 1 (`vebench run --seeds 1` in another process): the group
+    trains seed 0 only and names seed 1's holder; with seed 0 recorded it trains nothing
+    ('running elsewhere'); once that claim ends, seed 1 is its to train."""
+    import dataclasses
+    import shutil
+
+    from vebench import group as groups
+    from vebench import runner
+    from vebench import suite as suites
+
+    out, g2 = _store_without_group_2(tiny, reference, tmp_path)
+    ref, _ = reference
+    trained = []
+
+    def fake_train(group, out, tags, on_interval, every, work, todo):
+        trained.append(todo)
+        return groups.Outcome("recorded", [])
+
+    monkeypatch.setattr(groups, "_train_claimed", fake_train)
+    one = dataclasses.replace(g2, seeds=g2.seeds[1:])
+    key = groups.group_key(g2)
+    with locks.claim_group(out, groups.group_key(one)) as claim:
+        results.atomic_write(claim.dir / "group.json", json.dumps(groups.describe(one, {})))
+        lines: list[str] = []
+        summary = runner.run_scale(suites.load(str(tiny)).scale("smoke"), out, lines.append)
+        assert trained == [(g2.seeds[0],)] and summary.elsewhere == 1
+        host = os.uname().nodename
+        who = f"claimed by {host} pid {os.getpid()}"
+        assert f"  seed {g2.seeds[1]}: {who} in a group of its own; left to it" in lines
+        shutil.copy(ref / "runs" / f"{g2.run_ids()[0]}.json", out / "runs")
+        outcome = groups.train_group(g2, out, {})
+        assert outcome.state == "running elsewhere" and outcome.holder["pid"] == os.getpid()
+        assert trained == [(g2.seeds[0],)]
+    assert groups.claimed_elsewhere(out, g2, key) == {}
+    groups.train_group(g2, out, {})
+    assert trained == [(g2.seeds[0],), (g2.seeds[1],)]
 
 
 def test_status_reads_the_plan_of_a_packaged_suite_recorded_from_a_removed_checkout(

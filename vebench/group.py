@@ -2,7 +2,9 @@
 `--jobs` worker, a Slurm job).
 
 `train_group` claims the group in the store (`vebench.locks.claim_group`: a second writer that
-finds it claimed skips it), checks which of its runs are still missing, trains the whole group
+finds it claimed skips it), checks which of its runs are still missing and not being trained
+by a live claim on another group (`claimed_elsewhere`: a one-seed group beside the scale's
+group of the same runs), trains the whole group
 (its seeds share one vmapped program, so a run's numbers depend on its siblings) into the
 group's own staging directory with mid-run checkpoints, copies the missing runs into the store
 (metrics, then the row, each atomically and byte for byte: runs already in the store are never
@@ -52,15 +54,39 @@ def missing_seeds(group: SeedGroup, out: Path) -> tuple[int, ...]:
     return tuple(s for s in group.seeds if run_status(out, ids[s]) not in DONE)
 
 
+def claimed_elsewhere(out: Path, group: SeedGroup, key: str) -> dict[int, dict]:
+    """seed -> the holder of a live claim on another group of `out` that trains this seed's run
+    (its group.json lists the run id): a group run with `--seeds` (seed 2 alone) has a key of
+    its own beside the scale's group of seeds 0-2, and both would train that run. A group.json
+    is written just after its claim is taken, so two writers that start within that instant
+    can still both train a run: duplicate work, never a duplicate row."""
+    ids = dict(zip(group.run_ids(), group.seeds, strict=True))
+    found: dict[int, dict] = {}
+    for path in sorted((Path(out) / locks.WORK).glob("*/group.json")):
+        other = path.parent.name
+        if other == key:
+            continue
+        try:
+            listed = json.loads(path.read_text()).get("run_ids", [])
+        except (OSError, json.JSONDecodeError, AttributeError):
+            continue
+        shared = [ids[r] for r in listed if r in ids and ids[r] not in found]
+        if shared and (holder := locks.claim_holder(out, other)) is not None:
+            found.update(dict.fromkeys(shared, holder))
+    return found
+
+
 @dataclasses.dataclass
 class Outcome:
     """What `train_group` did: 'recorded' (rows: the runs it wrote), 'running elsewhere'
-    (holder: who has the claim) or 'already done'."""
+    (holder: who has the claim) or 'already done'. elsewhere: the missing seeds it left to a
+    live claim on another group (`claimed_elsewhere`), with their holders."""
 
     state: str
     rows: list[dict] = dataclasses.field(default_factory=list)
     holder: dict | None = None
     resumed_from: int = 0
+    elsewhere: dict[int, dict] = dataclasses.field(default_factory=dict)  # seed -> holder
 
 
 def describe(group: SeedGroup, tags: dict) -> dict:
@@ -91,11 +117,17 @@ def train_group(
         if claim is None:
             return Outcome("running elsewhere", holder=locks.claim_holder(out, key))
         todo = missing_seeds(group, out)
+        elsewhere = claimed_elsewhere(out, group, key)
+        if todo and all(s in elsewhere for s in todo):
+            return Outcome("running elsewhere", holder=elsewhere[todo[0]])
+        left = {s: elsewhere[s] for s in todo if s in elsewhere}  # that writer records those
+        todo = tuple(s for s in todo if s not in left)
         outcome = (
             _train_claimed(group, out, tags, on_interval, checkpoint_every, claim.dir, todo)
             if todo
             else Outcome("already done")
         )
+        outcome.elsewhere = left
     if outcome.state == "already done" or all(r["status"] in DONE for r in outcome.rows):
         # Safe once the claim has ended: a writer that claims the group now finds it done.
         shutil.rmtree(locks.group_dir(out, key), ignore_errors=True)

@@ -244,12 +244,7 @@ def run_scale(
     def recorded(i: int, p: GroupPlan, outcome: Outcome) -> None:
         nonlocal finished
         if outcome.state == "running elsewhere":
-            who = outcome.holder or {}
-            echo(
-                f"  group {i}: claimed by {who.get('host', '?')} pid {who.get('pid', '?')}"
-                + (f" (Slurm job {who['slurm_job']})" if who.get("slurm_job") else "")
-                + "; skipped here, it is training there"
-            )
+            echo(f"  group {i}: {_claimed_by(outcome.holder)}; skipped here, it is training there")
             summary.elsewhere += len(p.todo)
             total_left = len(p.todo)
         elif outcome.state == "already done":
@@ -270,7 +265,10 @@ def run_scale(
                     f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
                     f"wall {row['wall_s']:.0f}s"
                 )
-            total_left = len(outcome.rows)
+            for seed, who in outcome.elsewhere.items():
+                echo(f"  seed {seed}: {_claimed_by(who)} in a group of its own; left to it")
+            summary.elsewhere += len(outcome.elsewhere)
+            total_left = len(outcome.rows) + len(outcome.elsewhere)
         finished += total_left
 
     if jobs <= 1:
@@ -292,6 +290,13 @@ def run_scale(
         )
     echo(f"[runs {finished}/{total}] finished in {_duration(time.perf_counter() - t0)}")
     return summary
+
+
+def _claimed_by(who: dict | None) -> str:
+    """'claimed by HOST pid PID (Slurm job J)' for a claim's holder record."""
+    who = who or {}
+    job = f" (Slurm job {who['slurm_job']})" if who.get("slurm_job") else ""
+    return f"claimed by {who.get('host', '?')} pid {who.get('pid', '?')}{job}"
 
 
 def _run_parallel(

@@ -14,6 +14,7 @@ from vebench.report import stats
 from vebench.report.claims.cells import (
     CONFIG,
     MARGIN,
+    MIN_SEEDS,
     SCORES,
     Cell,
     Comparison,
@@ -86,11 +87,28 @@ def shrinking_gain_weights(horizons: Sequence[int]) -> list[float]:
     return w.tolist()
 
 
+def settled_curve(curve: dict[int, tuple], scores) -> tuple[dict[int, tuple], str]:
+    """A horizon curve (`horizon_curves`) without its points still waiting for seeds, and a
+    note naming them. A point waits when it has fewer recorded runs than min(`MIN_SEEDS`, the
+    curve's most): a study run a seed at a time has one seed at its newest H for hours, and
+    with that point in, the curve's common seeds would be 1 and the whole curve would leave its
+    claim. Diverged runs are recorded runs: they count, so a horizon is never left out for
+    diverging."""
+    counts = {h: len(scores[key]) for h, key in curve.items()}
+    most = max(counts.values())
+    need = min(MIN_SEEDS, most)
+    kept = {h: key for h, key in curve.items() if counts[h] >= need}
+    waiting = [f"H={h} waits ({n} of {most} seeds)" for h, n in counts.items() if n < need]
+    return kept, "; ".join(waiting)
+
+
 def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
-    """Per CE / Retrace horizon curve with H = 0 and at least two H > 0: the shrinking-gain
-    contrast (`shrinking_gain_weights`) over all its horizons, > 0."""
+    """Per CE / Retrace horizon curve with H = 0 and at least two H > 0 settled
+    (`settled_curve`): the shrinking-gain contrast (`shrinking_gain_weights`) over all its
+    settled horizons, > 0."""
     out = []
-    for key, curve in horizon_curves(scores, agent, ("critic", "retrace")).items():
+    for key, full in horizon_curves(scores, agent, ("critic", "retrace")).items():
+        curve, waiting = settled_curve(full, scores)
         hs = list(curve)
         if 0 not in curve or len(hs) < 3:
             continue
@@ -101,7 +119,8 @@ def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
                 claim,
                 config_label(*key),
                 f"gain/step of H 0->{hs[1]} minus the mean "
-                f"gain/step after it (H = {','.join(map(str, hs))})",
+                f"gain/step after it (H = {','.join(map(str, hs))})"
+                + (f"; {waiting}" if waiting else ""),
                 terms,
                 "above",
                 0.0,
@@ -120,10 +139,14 @@ def long_curve_horizons(curve: dict[int, tuple]) -> list[int] | None:
 
 def degradation(scores, scale, agent: str, claim: int, models) -> list[Comparison]:
     """Per AE curve with two H > 0 reaching `LONG_H`: S(Hmax) - S(Hmin) < 0 (Hmin: the shortest
-    H > 0)."""
+    H > 0), over its settled points (`settled_curve`) where those still reach `LONG_H`."""
     out = []
-    for key, curve in horizon_curves(scores, agent, ("actor",)).items():
+    for key, full in horizon_curves(scores, agent, ("actor",)).items():
+        curve, waiting = settled_curve(full, scores)
         hs = long_curve_horizons(curve)
+        if hs is None:  # its long end still waits: the cell stays, too few seeds, and says so
+            curve, waiting = full, ""
+            hs = long_curve_horizons(curve)
         if hs is None or key[3] not in models:
             continue
         terms = ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0))
@@ -131,7 +154,7 @@ def degradation(scores, scale, agent: str, claim: int, models) -> list[Compariso
             Comparison(
                 claim,
                 config_label(*key),
-                f"S(H={hs[-1]}) - S(H={hs[0]})",
+                f"S(H={hs[-1]}) - S(H={hs[0]})" + (f"; {waiting}" if waiting else ""),
                 terms,
                 "below",
                 0.0,

@@ -151,7 +151,7 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                 evidence = "; ".join(f"{c.where}: {c.estimate.text(3)}" for c in mine[:2])
             else:
                 evidence = "the results hold no comparison this claim needs"
-            notes = [c.note for c in mine if c.note]
+            noted = [c for c in mine if c.note]
             planned = _seeds_text(pools)
             rows.append(
                 {
@@ -167,11 +167,23 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                     "diverged": sum(c.diverged for c in used),
                     "seeds_for_power": planned,
                     "evidence": evidence,
-                    "reason": reason(verdict, pool, mine, pools)
-                    + (f"; {notes[0]}" if notes else ""),
+                    "reason": reason(verdict, pool, mine, pools) + _first_note(noted),
                 }
             )
     return pd.DataFrame(rows)
+
+
+def _first_note(noted: list[Cell]) -> str:
+    """The first cell's note for a claim's row, named by its cell: a note (claim 1's peak H, a
+    no-spread note) is one cell's, not the claim's, and the others are in `cells_table`."""
+    if not noted:
+        return ""
+    more = len(noted) - 1
+    plural = "s" if more > 1 else ""
+    rest = f" (the notes of {more} more cell{plural}: claims_cells)" if more else ""
+    first = noted[0]
+    named = first.note if first.where in first.note else f"{first.where}: {first.note}"
+    return f"; {named}{rest}"
 
 
 def reason(
