@@ -861,8 +861,8 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
             "groups_done": 1,
             "runs": 6,
             "runs_done": 3,
-            "hours_done": 0.0,  # plain SAC's group: 100 s
-            "still_to_run": "sac-retrace H=1,2 P=1",
+            "hours_done": 0.1,  # plain SAC's group (100 s) and H=1's recorded seed (110 s)
+            "still_to_run": "sac-retrace H=1 P=1 (seed 1 left); sac-retrace H=2 P=1",
             "timed": 0,
             "unestimated": 2,
         }
@@ -872,8 +872,8 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
     md = (tmp_path / "report" / "report.md").read_text()
     assert md.index("## coverage") < md.index("## summary")
     assert (
-        "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | 0 | sac-retrace H=1,2 P=1 |  | 0 | 2 |"
-        in md
+        "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | 0.1 | sac-retrace H=1 P=1 (seed 1 left); "
+        "sac-retrace H=2 P=1 |  | 0 | 2 |" in md
     )
     path.unlink()  # a suite no longer on disk: its plan is unknown, and the report says so
     table, notes = coverage.coverage(res.runs)
@@ -968,8 +968,9 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     assert coverage._estimate(other, lines) is None
     table, _ = coverage.coverage(runs)
     (row,) = table.to_dict("records")
-    assert row["still_to_run"] == "sac H=0 P=1; sac-retrace H=2,8 P=1"
-    assert row["hours_done"] == round(500.0 / 3600, 1)  # the two whole Retrace groups: 0.1
+    assert row["still_to_run"] == "sac H=0 P=1 (seed 1 left); sac-retrace H=2,8 P=1"
+    # the two whole Retrace groups and plain SAC's recorded seed: 550 s, 0.2 h
+    assert row["hours_done"] == round(550.0 / 3600, 1) == 0.2
     assert row["est_hours"] == round(1000.0 / 3600, 1)  # 0.3
     assert row["unestimated"] == 1  # plain SAC: no whole group recorded, no estimate
     # A group measured by `vebench time` takes its quietest measurement: plain SAC's 1440 s at

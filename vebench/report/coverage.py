@@ -7,14 +7,19 @@ report reads the same on every machine; a suite that is not packaged is read fro
 `suite_source` path its runs recorded, where that file still exists. A run counts as recorded
 when its row is complete or diverged (a diverged run is a result); failed runs are to run.
 
-`hours_done` is the sum of the recorded groups' training walls (`group_wall`: a group trained a
-seed at a time took the sum of its programs' walls). The hours still to run are, for a group
-measured by `vebench time`, its estimated training time there (the median over its
-measurements; `timed` counts these groups), and otherwise estimated from the recorded walls
-(`wall_estimates`): per method and setting (a group's spec without its H), a straight line in H
-through the walls of its recorded groups, which is how a group's cost grows (`vebench
-time-table`). A method with fewer than two recorded horizons has no line, and the table counts
-its unmeasured groups as unestimated rather than guess them from another method.
+`hours_done` is the sum of the recorded runs' training walls, per group (`group_wall`: a group
+trained a seed at a time took the sum of its programs' walls; a partly recorded group counts
+the programs of its recorded seeds). A partly recorded group is still to run, with the seeds it
+lacks named; its estimate is its whole group's, since `vebench run` trains a group's seeds
+together in one program and records the missing ones (`--seeds` trains those alone).
+
+The hours still to run are, for a group measured by `vebench time`, its estimated training
+time there (the median over its measurements; `timed` counts these groups), and otherwise
+estimated from the recorded walls (`wall_estimates`): per method and setting (a group's spec
+without its H), a straight line in H through the walls of its recorded groups, which is how a
+group's cost grows (`vebench time-table`). A method with fewer than two recorded horizons has
+no line, and the table counts its unmeasured groups as unestimated rather than guess them from
+another method.
 """
 
 from __future__ import annotations
@@ -156,6 +161,17 @@ def _estimate(group, lines: dict[RunSpec, tuple[float, float]]) -> float | None:
     return max(intercept + slope * group.spec.horizon, 0.0)
 
 
+def _to_run_label(group, env: str, recorded: set[str]) -> str:
+    """A group still to run, without its environment; a partly recorded one with the seeds it
+    still lacks: 'sac-ce-learned H=5 P=1 (seed 2 left)'."""
+    label = group.label.replace(f" on {env}", "")
+    ids = group.run_ids()
+    left = [s for s, r in zip(group.seeds, ids, strict=True) if r not in recorded]
+    if len(left) == len(ids):
+        return label
+    return f"{label} (seed{'s' if len(left) > 1 else ''} {','.join(map(str, left))} left)"
+
+
 def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed) -> list[dict]:
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
     hours the recorded groups took (`group_wall`), the groups still to run and the hours they
@@ -172,11 +188,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, t
             m if m is not None else _estimate(grp, lines)
             for grp, m in zip(to_run, measured, strict=True)
         ]
-        took = [
-            group_wall(grp.run_ids(), walls)
-            for grp in groups
-            if done[grp] == len(grp.seeds) and all(r in walls for r in grp.run_ids())
-        ]
+        took = [group_wall([r for r in grp.run_ids() if r in walls], walls) for grp in groups]
         known = [e for e in estimates if e is not None]
         rows.append(
             {
@@ -188,7 +200,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, t
                 "runs": sum(len(grp.seeds) for grp in groups),
                 "runs_done": sum(done.values()),
                 "hours_done": round(sum(took) / 3600, 1),
-                "still_to_run": compact([grp.label.replace(f" on {env}", "") for grp in to_run]),
+                "still_to_run": compact([_to_run_label(grp, env, recorded) for grp in to_run]),
                 "est_hours": round(sum(known) / 3600, 1) if known or not to_run else float("nan"),
                 "timed": sum(m is not None for m in measured),
                 "unestimated": len(estimates) - len(known),

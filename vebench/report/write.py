@@ -234,8 +234,9 @@ def build(res: data.Results, source: str) -> Report:
             plan,
             "how much of each suite's plan these results hold, per environment: seed groups "
             "and runs recorded (complete or diverged) of the plan's, hours_done, the training "
-            "hours of the recorded groups, the groups still to run "
-            "(`vebench run SUITE --scale SCALE --out DIR` trains them), and est_hours, the "
+            "hours of the recorded runs, the groups still to run, a partly recorded one with "
+            "the seeds it lacks (`vebench run SUITE --scale SCALE --out DIR` trains them, a "
+            "group's seeds together in one program), and est_hours, the "
             "group hours they would take: for the `timed` groups their estimated training "
             "time measured by `vebench time` (time_table_timed), for the others a line in H "
             "through the walls of the same method's recorded groups (on the devices and load "
