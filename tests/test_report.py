@@ -649,6 +649,11 @@ def test_controlled_timings_make_their_time_table_and_decide_claim_10(worlds, tm
     learned = cells[f"{env}: SAC CE learned vs Retrace H=5 on cpu:cpu"]
     assert learned.estimate.value == pytest.approx(330 / 105) and "full-run walls" in learned.note
     assert "timed by" not in cells[f"{env}: DDPG CE oracle vs Retrace H=5 on cpu:cpu"].note
+    # The claim's row counts its timings by side (the timed CE oracle against the three from
+    # the walls); they have no test to count by Holm.
+    (row,) = claims.table(list(cells.values())).query("claim == 10").to_dict("records")
+    assert row["cells"] == "3 support, 1 contradict of 4 (one timing each: no test)"
+    assert row["verdict"] == "mixed"
     # The check: each timed configuration beside its wall, plain SAC's H = 0 cell once.
     walls = timetable.measured(data.per_run(res))
     check = timetable.timing_check(timetable.timed(timings), walls)

@@ -160,10 +160,7 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                     "score": score,
                     "verdict": verdict,
                     "n": n,
-                    "cells": f"{support} support, {contradict} contradict on their own (Holm) of "
-                    f"{len(used)}{left_out}"
-                    if mine
-                    else "0",
+                    "cells": _cells_text(mine, used, support, contradict, left_out),
                     "diverged": sum(c.diverged for c in used),
                     "seeds_for_power": planned,
                     "evidence": evidence,
@@ -171,6 +168,20 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                 }
             )
     return pd.DataFrame(rows)
+
+
+def _cells_text(mine, used, support: int, contradict: int, left_out: str) -> str:
+    """The row's count of cells. Timings (claim 10) have no test, so no Holm count: how many
+    of them are on each side."""
+    if not mine:
+        return "0"
+    if all(_is_timing(c) for c in mine):
+        faster = sum(c.verdict == "supported" for c in mine)
+        slower = sum(c.verdict == "contradicted" for c in mine)
+        return f"{faster} support, {slower} contradict of {len(mine)} (one timing each: no test)"
+    return (
+        f"{support} support, {contradict} contradict on their own (Holm) of {len(used)}{left_out}"
+    )
 
 
 def _first_note(noted: list[Cell]) -> str:
