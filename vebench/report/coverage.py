@@ -174,8 +174,9 @@ def _to_run_label(group, env: str, recorded: set[str]) -> str:
 
 def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed) -> list[dict]:
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
-    hours the recorded groups took (`group_wall`), the groups still to run and the hours they
-    would take (`timed_seconds`, else `wall_estimates`)."""
+    hours its recorded runs took (`group_wall` of each group's recorded runs), the groups still
+    to run (`_to_run_label`) and the hours they would take (`timed_seconds`, else
+    `wall_estimates`)."""
     by_env: dict[str, list] = {}
     for group in scale.groups:
         by_env.setdefault(group.spec.env, []).append(group)
