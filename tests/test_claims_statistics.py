@@ -516,6 +516,12 @@ def test_a_horizon_still_waiting_for_seeds_leaves_its_curve_in_claim_1():
     assert cell.estimate.value == pytest.approx(7.833333, abs=1e-6)
     assert (cell.estimate.lo, cell.estimate.hi) == pytest.approx((7.116224, 8.550442), abs=1e-5)
     assert cell.verdict == "supported"
+    # With H = 1 and 3 on seed 0 alone too, too little is settled for a contrast: the cell
+    # keeps every H and is too few seeds (counted as left out), rather than vanish.
+    short = {**scores, key(1): scores[key(1)].iloc[:1], key(3): scores[key(3)].iloc[:1]}
+    (c,) = [c for c in claims.comparisons(short, {"cp": 100.0}) if c.claim == 1]
+    assert [k for k, _ in c.terms] == [key(0), key(1), key(3), key(5)]
+    assert claims.evaluate(c, short, {}, "final return").verdict == "too few seeds (n = 1)"
     # A diverged run is a recorded run: H = 5 with seeds 1 and 2 diverged (NaN) stays in.
     scores[key(5)] = pd.Series([40.0, np.nan, np.nan], index=seeds)
     (c,) = [c for c in claims.comparisons(scores, {"cp": 100.0}) if c.claim == 1]

@@ -109,6 +109,8 @@ def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
     out = []
     for key, full in horizon_curves(scores, agent, ("critic", "retrace")).items():
         curve, waiting = settled_curve(full, scores)
+        if 0 not in curve or len(curve) < 3:  # too little settled: the cell stays, too few seeds
+            curve, waiting = full, ""
         hs = list(curve)
         if 0 not in curve or len(hs) < 3:
             continue
