@@ -56,24 +56,16 @@ def missing_seeds(group: SeedGroup, out: Path) -> tuple[int, ...]:
 
 def claimed_elsewhere(out: Path, group: SeedGroup, key: str) -> dict[int, dict]:
     """seed -> the holder of a live claim on another group of `out` that trains this seed's run
-    (its group.json lists the run id): a group run with `--seeds` (seed 2 alone) has a key of
-    its own beside the scale's group of seeds 0-2, and both would train that run. A group.json
-    is written just after its claim is taken, so two writers that start within that instant
-    can still both train a run: duplicate work, never a duplicate row."""
-    ids = dict(zip(group.run_ids(), group.seeds, strict=True))
-    found: dict[int, dict] = {}
-    for path in sorted((Path(out) / locks.WORK).glob("*/group.json")):
-        other = path.parent.name
-        if other == key:
-            continue
-        try:
-            listed = json.loads(path.read_text()).get("run_ids", [])
-        except (OSError, json.JSONDecodeError, AttributeError):
-            continue
-        shared = [ids[r] for r in listed if r in ids and ids[r] not in found]
-        if shared and (holder := locks.claim_holder(out, other)) is not None:
-            found.update(dict.fromkeys(shared, holder))
-    return found
+    (`locks.live_run_claims`): a group run with `--seeds` (seed 2 alone) has a key of its own
+    beside the scale's group of seeds 0-2, and both would train that run. A group.json is
+    written just after its claim is taken, so two writers that start within that instant can
+    still both train a run: duplicate work, never a duplicate row."""
+    holders = locks.live_run_claims(out, locks.work_records(out), skip_key=key)
+    return {
+        seed: holders[run_id]
+        for seed, run_id in zip(group.seeds, group.run_ids(), strict=True)
+        if run_id in holders
+    }
 
 
 @dataclasses.dataclass
@@ -117,10 +109,10 @@ def train_group(
         if claim is None:
             return Outcome("running elsewhere", holder=locks.claim_holder(out, key))
         todo = missing_seeds(group, out)
-        elsewhere = claimed_elsewhere(out, group, key)
-        if todo and all(s in elsewhere for s in todo):
-            return Outcome("running elsewhere", holder=elsewhere[todo[0]])
-        left = {s: elsewhere[s] for s in todo if s in elsewhere}  # that writer records those
+        # Missing seeds another group's live claim is training: that writer records them.
+        left = {s: h for s, h in claimed_elsewhere(out, group, key).items() if s in todo}
+        if left and len(left) == len(todo):
+            return Outcome("running elsewhere", holder=next(iter(left.values())))
         todo = tuple(s for s in todo if s not in left)
         outcome = (
             _train_claimed(group, out, tags, on_interval, checkpoint_every, claim.dir, todo)

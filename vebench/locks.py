@@ -4,7 +4,9 @@ Two kinds, both `flock(2)` locks on a file inside the store:
 
 - a *group claim* (`claim_group`): held by the one process that trains a seed group, for as long
   as it trains it. Another writer that finds the claim held skips the group (it is running
-  elsewhere); `vebench status` reports it as running.
+  elsewhere); `vebench status` reports it as running. `live_run_claims` reads which runs the
+  live claims train, from the groups' records in DIR/.work (`work_records`), for `vebench
+  status` and for a group that shares runs with another (`vebench.group.claimed_elsewhere`).
 - the *store lock* (`store_lock`): held for the seconds it takes to append finished runs to the
   consolidated tables.
 
@@ -111,6 +113,36 @@ def claim_holder(out: Path, key: str) -> dict | None:
         return json.loads(path.read_text() or "{}")
     except (OSError, json.JSONDecodeError):
         return {}
+
+
+def work_records(out: Path) -> list[dict]:
+    """The JSON records of every group in DIR/.work, each with its group's `key` and its `kind`:
+    'group' (group.json: what the group is, its `run_ids`) or 'slurm' (slurm.json: the job
+    submitted for it). Unreadable records are skipped."""
+    records = []
+    for path in sorted((Path(out) / WORK).glob("*/*.json")):
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError):
+            continue
+        if isinstance(rec, dict):
+            records.append({**rec, "key": path.parent.name, "kind": path.stem})
+    return records
+
+
+def live_run_claims(out: Path, records: list[dict], skip_key: str = "") -> dict[str, dict]:
+    """run id -> the holder of a live claim on a group that trains it (a group record of
+    `work_records` listing the run), the group `skip_key` left out. By run, not by group: a
+    group run with `--seeds` (seed 2 alone) is a group of its own beside the scale's group of
+    the same runs."""
+    holders: dict[str, dict] = {}
+    for rec in records:
+        if rec["kind"] != "group" or rec["key"] == skip_key:
+            continue
+        if (holder := claim_holder(out, rec["key"])) is not None:
+            for run_id in rec.get("run_ids", []):
+                holders.setdefault(run_id, holder)
+    return holders
 
 
 @contextlib.contextmanager

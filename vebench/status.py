@@ -15,7 +15,6 @@ A run is, in this order of precedence:
 from __future__ import annotations
 
 import dataclasses
-import json
 import shutil
 from pathlib import Path
 
@@ -53,33 +52,15 @@ def _suite_scales(store: results.StoreContents, records: list[dict]) -> dict:
     }
 
 
-def _work_records(out: Path) -> list[dict]:
-    """group.json and slurm.json of every group in DIR/.work, with the key."""
-    records = []
-    for path in sorted((Path(out) / locks.WORK).glob("*/*.json")):
-        try:
-            rec = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        records.append({**rec, "key": path.parent.name, "kind": path.stem})
-    return records
-
-
-def _runs_in_flight(out: Path, records: list[dict]) -> tuple[dict[str, dict], dict[str, list]]:
-    """run id -> the holder of the live claim on a group that trains it, and run id -> the
-    Slurm job records of the groups that train it. By run, not by group: a group run with
-    `--seeds` (seed 2 alone, or seeds 3-9) is a group of its own beside the scale's plan."""
-    holders: dict[str, dict] = {}
-    for rec in records:
-        if rec["kind"] == "group" and (holder := locks.claim_holder(out, rec["key"])) is not None:
-            for run_id in rec.get("run_ids", []):
-                holders.setdefault(run_id, holder)
+def _jobs_by_run(records: list[dict]) -> dict[str, list]:
+    """run id -> the Slurm job records (`locks.work_records`) of the groups that train it, by
+    run as `locks.live_run_claims`."""
     jobs: dict[str, list] = {}
     for rec in records:
         if rec["kind"] == "slurm":
             for run_id in rec.get("run_ids", []):
                 jobs.setdefault(run_id, []).append(rec)
-    return holders, jobs
+    return jobs
 
 
 def _current_job(candidates: list[dict], states: dict[str, str]) -> dict | None:
@@ -117,8 +98,8 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
 
     out = Path(out)
     store = results.read_store(out)
-    records = _work_records(out)
-    run_holders, run_jobs = _runs_in_flight(out, records)
+    records = locks.work_records(out)
+    run_holders, run_jobs = locks.live_run_claims(out, records), _jobs_by_run(records)
     jobs_by_key = {r["key"]: r for r in records if r["kind"] == "slurm"}
     states, note = _scheduler_states(sorted({r["job_id"] for r in records if r["kind"] == "slurm"}))
     statuses = []

@@ -87,19 +87,28 @@ def shrinking_gain_weights(horizons: Sequence[int]) -> list[float]:
     return w.tolist()
 
 
-def settled_curve(curve: dict[int, tuple], scores) -> tuple[dict[int, tuple], str]:
+def settled_curve(curve: dict[int, tuple], scores, testable) -> tuple[dict[int, tuple], str]:
     """A horizon curve (`horizon_curves`) without its points still waiting for seeds, and a
-    note naming them. A point waits when it has fewer recorded runs than min(`MIN_SEEDS`, the
-    curve's most): a study run a seed at a time has one seed at its newest H for hours, and
-    with that point in, the curve's common seeds would be 1 and the whole curve would leave its
-    claim. Diverged runs are recorded runs: they count, so a horizon is never left out for
-    diverging."""
+    note naming them; the whole curve and no note where what is settled is not `testable` (a
+    predicate on a curve), so that its cell stays, "too few seeds", and is counted as left out
+    rather than vanish. A point waits when it has fewer recorded runs than min(`MIN_SEEDS`,
+    the curve's most): a study run a seed at a time has one seed at its newest H for hours,
+    and with that point in, the curve's common seeds would be 1 and the whole curve would
+    leave its claim. Diverged runs are recorded runs: they count, so a horizon is never left
+    out for diverging."""
     counts = {h: len(scores[key]) for h, key in curve.items()}
     most = max(counts.values())
     need = min(MIN_SEEDS, most)
     kept = {h: key for h, key in curve.items() if counts[h] >= need}
+    if not testable(kept):
+        return curve, ""
     waiting = [f"H={h} waits ({n} of {most} seeds)" for h, n in counts.items() if n < need]
     return kept, "; ".join(waiting)
+
+
+def _shrinking_testable(curve: dict[int, tuple]) -> bool:
+    """Claim 1's contrast needs H = 0 and two H > 0."""
+    return 0 in curve and len(curve) >= 3
 
 
 def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
@@ -108,12 +117,10 @@ def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
     settled horizons, > 0."""
     out = []
     for key, full in horizon_curves(scores, agent, ("critic", "retrace")).items():
-        curve, waiting = settled_curve(full, scores)
-        if 0 not in curve or len(curve) < 3:  # too little settled: the cell stays, too few seeds
-            curve, waiting = full, ""
-        hs = list(curve)
-        if 0 not in curve or len(hs) < 3:
+        curve, waiting = settled_curve(full, scores, _shrinking_testable)
+        if not _shrinking_testable(curve):
             continue
+        hs = list(curve)
         weights = shrinking_gain_weights(hs)
         terms = tuple((curve[h], w) for h, w in zip(hs, weights, strict=True))
         out.append(
@@ -144,11 +151,8 @@ def degradation(scores, scale, agent: str, claim: int, models) -> list[Compariso
     H > 0), over its settled points (`settled_curve`) where those still reach `LONG_H`."""
     out = []
     for key, full in horizon_curves(scores, agent, ("actor",)).items():
-        curve, waiting = settled_curve(full, scores)
+        curve, waiting = settled_curve(full, scores, lambda c: long_curve_horizons(c) is not None)
         hs = long_curve_horizons(curve)
-        if hs is None:  # its long end still waits: the cell stays, too few seeds, and says so
-            curve, waiting = full, ""
-            hs = long_curve_horizons(curve)
         if hs is None or key[3] not in models:
             continue
         terms = ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0))

@@ -134,14 +134,9 @@ def table(cells: list[Cell]) -> pd.DataFrame:
             mine = [c for c in cells if c.claim == number and c.score == score]
             pools = _pools_by_part(mine)  # each pooled test once per row
             verdict, pool = _verdict(mine, pools)
-            support, contradict = holm_counts(mine)
             decided = [c for c in mine if c.estimate.n >= MIN_SEEDS or _is_timing(c)]
-            short = len(mine) - len(decided)
             # With no cell of enough seeds the verdict says "too few seeds"; n is theirs then.
             used = decided or mine
-            left_out = (
-                f"; {short} with fewer than {MIN_SEEDS} seeds left out" if short and decided else ""
-            )
             n = min((c.estimate.n for c in used), default=0)
             if pool is not None:
                 evidence = f"{pool.where}: {pool.statistic} = {pool.estimate.text(3)}"
@@ -160,7 +155,7 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                     "score": score,
                     "verdict": verdict,
                     "n": n,
-                    "cells": _cells_text(mine, used, support, contradict, left_out),
+                    "cells": _cells_text(mine, decided),
                     "diverged": sum(c.diverged for c in used),
                     "seeds_for_power": planned,
                     "evidence": evidence,
@@ -170,18 +165,21 @@ def table(cells: list[Cell]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _cells_text(mine, used, support: int, contradict: int, left_out: str) -> str:
-    """The row's count of cells. Timings (claim 10) have no test, so no Holm count: how many
-    of them are on each side."""
+def _cells_text(mine: list[Cell], decided: list[Cell]) -> str:
+    """The row's count of cells: those that hold on their own (Holm) of the `decided` ones
+    (enough seeds), and how many were left out for too few. Timings (claim 10) have no test,
+    so no Holm count: how many of them are on each side."""
     if not mine:
         return "0"
     if all(_is_timing(c) for c in mine):
         faster = sum(c.verdict == "supported" for c in mine)
         slower = sum(c.verdict == "contradicted" for c in mine)
         return f"{faster} support, {slower} contradict of {len(mine)} (one timing each: no test)"
-    return (
-        f"{support} support, {contradict} contradict on their own (Holm) of {len(used)}{left_out}"
-    )
+    support, contradict = holm_counts(mine)
+    short = len(mine) - len(decided)
+    left_out = f"; {short} with fewer than {MIN_SEEDS} seeds left out" if short and decided else ""
+    held = f"{support} support, {contradict} contradict on their own (Holm)"
+    return f"{held} of {len(decided or mine)}{left_out}"
 
 
 def _first_note(noted: list[Cell]) -> str:
