@@ -341,6 +341,11 @@ def main() -> None:
                 f"{m['run_model_hours'][name]:.2f} |"
             )
     print(
+        "GFLOP/update is XLA's cost analysis of one compiled update. It counts a loop's body "
+        "once, so the CE and AE rows (a scan over the H model steps) are lower bounds; "
+        "Retrace's window of H + 1 transitions is batched, not looped, and counted in full."
+    )
+    print(
         f"\nSAC H=0 training interval (collect + update), inverted_pendulum: "
         f"{interval['updates_per_s']:.1f} updates/s"
     )
