@@ -350,6 +350,51 @@ def test_a_group_leaves_a_run_a_one_seed_group_is_training_to_it(
     assert trained == [(g2.seeds[0],), (g2.seeds[1],)]
 
 
+def test_a_group_checks_and_announces_its_runs_under_the_store_lock(
+    tiny, reference, tmp_path, monkeypatch
+):
+    """Two writers that start at once must not both find a run unclaimed: `train_group` reads
+    the other claims and writes its group.json while it holds the store lock (here held by
+    this test, through a file description of its own), and that group.json lists only the
+    runs it will record. Group 2 (seeds 0, 1) beside a live one-seed group of seed 1 announces
+    seed 0's run alone; a one-seed group of seed 1 that starts while group 2 trains is then
+    free to train seed 1 once the first holder has gone."""
+    import dataclasses
+    import threading
+
+    from vebench import group as groups
+
+    out, g2 = _store_without_group_2(tiny, reference, tmp_path)
+    one = dataclasses.replace(g2, seeds=g2.seeds[1:])
+    trained, training, finish = [], threading.Event(), threading.Event()
+
+    def fake_train(group, out, tags, on_interval, every, work, todo):
+        trained.append((group.seeds, todo, json.loads((work / "group.json").read_text())))
+        if group.seeds == g2.seeds:  # group 2 trains until the test lets it finish
+            training.set()
+            finish.wait(30)
+        return groups.Outcome("recorded", [])
+
+    monkeypatch.setattr(groups, "_train_claimed", fake_train)
+    with locks.claim_group(out, groups.group_key(one)) as claim:
+        results.atomic_write(claim.dir / "group.json", json.dumps(groups.describe(one, {})))
+        with locks.store_lock(out):
+            writer = threading.Thread(target=groups.train_group, args=(g2, out, {}))
+            writer.start()
+            assert not training.wait(1.0), "checked the other claims without the store lock"
+            assert not (locks.group_dir(out, groups.group_key(g2)) / "group.json").exists()
+        assert training.wait(30)
+    ((seeds, todo, announced),) = trained
+    assert seeds == g2.seeds and todo == (g2.seeds[0],)
+    assert announced["run_ids"] == [g2.run_ids()[0]] and announced["seeds"] == list(g2.seeds)
+    # Seed 1's first holder has gone; group 2's claim, still live, does not record seed 1.
+    assert groups.claimed_elsewhere(out, one, groups.group_key(one)) == {}
+    groups.train_group(one, out, {})  # trains at once: group 2 is still in fake_train
+    finish.set()
+    writer.join(30)
+    assert [(s, t) for s, t, _ in trained] == [(g2.seeds, (g2.seeds[0],)), (one.seeds, one.seeds)]
+
+
 def test_status_reads_the_plan_of_a_packaged_suite_recorded_from_a_removed_checkout(
     tiny, reference, tmp_path, monkeypatch
 ):

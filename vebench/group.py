@@ -4,7 +4,8 @@
 `train_group` claims the group in the store (`vebench.locks.claim_group`: a second writer that
 finds it claimed skips it), checks which of its runs are still missing and not being trained
 by a live claim on another group (`claimed_elsewhere`: a one-seed group beside the scale's
-group of the same runs), trains the whole group
+group of the same runs) and announces those it will record (group.json), both under the store
+lock so that two writers never take the same run, trains the whole group
 (its seeds share one vmapped program, so a run's numbers depend on its siblings) into the
 group's own staging directory with mid-run checkpoints, copies the missing runs into the store
 (metrics, then the row, each atomically and byte for byte: runs already in the store are never
@@ -12,8 +13,8 @@ rewritten), appends them to the consolidated tables, and clears its scratch spac
 
 Everything of a group in flight lives in DIR/.work/<key>/ (`vebench.locks.group_dir`):
 `claim` (the lock and its holder), `staging/` (a store of the group's runs as they are
-written), `checkpoint/` (the newest training state, orbax), `group.json` (what the group is)
-and `slurm.json` (the job that was submitted for it, if any).
+written), `checkpoint/` (the newest training state, orbax), `group.json` (what the group is
+and which runs it records) and `slurm.json` (the job that was submitted for it, if any).
 """
 
 from __future__ import annotations
@@ -55,11 +56,11 @@ def missing_seeds(group: SeedGroup, out: Path) -> tuple[int, ...]:
 
 
 def claimed_elsewhere(out: Path, group: SeedGroup, key: str) -> dict[int, dict]:
-    """seed -> the holder of a live claim on another group of `out` that trains this seed's run
-    (`locks.live_run_claims`): a group run with `--seeds` (seed 2 alone) has a key of its own
-    beside the scale's group of seeds 0-2, and both would train that run. A group.json is
-    written just after its claim is taken, so two writers that start within that instant can
-    still both train a run: duplicate work, never a duplicate row."""
+    """seed -> the holder of a live claim on another group of `out` that records this seed's
+    run (`locks.live_run_claims`): a group run with `--seeds` (seed 2 alone) has a key of its
+    own beside the scale's group of seeds 0-2, and both would train that run. `train_group`
+    reads this and announces its own runs under the store lock, so of two writers that start
+    at the same instant the second sees the first's group.json."""
     holders = locks.live_run_claims(out, locks.work_records(out), skip_key=key)
     return {
         seed: holders[run_id]
@@ -81,11 +82,15 @@ class Outcome:
     elsewhere: dict[int, dict] = dataclasses.field(default_factory=dict)  # seed -> holder
 
 
-def describe(group: SeedGroup, tags: dict) -> dict:
-    """group.json: what a group in DIR/.work is, for `vebench status`."""
+def describe(group: SeedGroup, tags: dict, recorded: tuple[int, ...] | None = None) -> dict:
+    """group.json: what a group in DIR/.work is, for `vebench status` and `claimed_elsewhere`.
+    `run_ids`: the runs of seeds `recorded` (default all), those its holder will record; the
+    group trains all its `seeds` (they share one program) but leaves the rest to others."""
+    recorded = group.seeds if recorded is None else recorded
+    ids = dict(zip(group.seeds, group.run_ids(), strict=True))
     return {
         "label": group.label,
-        "run_ids": group.run_ids(),
+        "run_ids": [ids[s] for s in group.seeds if s in recorded],
         "seeds": list(group.seeds),
         "suite": tags.get("suite", ""),
         "scale": tags.get("scale", ""),
@@ -108,12 +113,18 @@ def train_group(
     with locks.claim_group(out, key) as claim:
         if claim is None:
             return Outcome("running elsewhere", holder=locks.claim_holder(out, key))
-        todo = missing_seeds(group, out)
-        # Missing seeds another group's live claim is training: that writer records them.
-        left = {s: h for s, h in claimed_elsewhere(out, group, key).items() if s in todo}
-        if left and len(left) == len(todo):
+        # Under the store lock, so that two writers never both find a run unclaimed: missing
+        # seeds another group's live claim records are left to it, the rest announced as ours.
+        with locks.store_lock(out):
+            todo = missing_seeds(group, out)
+            left = {s: h for s, h in claimed_elsewhere(out, group, key).items() if s in todo}
+            todo = tuple(s for s in todo if s not in left)
+            if todo:
+                results.atomic_write(
+                    claim.dir / "group.json", json.dumps(describe(group, tags, todo))
+                )
+        if left and not todo:
             return Outcome("running elsewhere", holder=next(iter(left.values())))
-        todo = tuple(s for s in todo if s not in left)
         outcome = (
             _train_claimed(group, out, tags, on_interval, checkpoint_every, claim.dir, todo)
             if todo
@@ -127,11 +138,11 @@ def train_group(
 
 
 def _train_claimed(group, out, tags, on_interval, every, work: Path, todo) -> Outcome:
-    """`train_group`'s work with the claim held: train the whole group into work/staging,
-    copy the runs of seeds `todo` into `out`, append them to its tables."""
+    """`train_group`'s work with the claim held and announced (work/group.json): train the
+    whole group into work/staging, copy the runs of seeds `todo` into `out`, append them to
+    its tables."""
     from vebench.experiment import train_and_record
 
-    results.atomic_write(work / "group.json", json.dumps(describe(group, tags)))
     staging = work / "staging"
     shutil.rmtree(staging, ignore_errors=True)  # a dead holder's partial writes
     ckpt = checkpoint.TrainCheckpoint(work / "checkpoint", every, fingerprint(group))

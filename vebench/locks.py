@@ -8,7 +8,8 @@ Two kinds, both `flock(2)` locks on a file inside the store:
   live claims train, from the groups' records in DIR/.work (`work_records`), for `vebench
   status` and for a group that shares runs with another (`vebench.group.claimed_elsewhere`).
 - the *store lock* (`store_lock`): held for the seconds it takes to append finished runs to the
-  consolidated tables.
+  consolidated tables, and for the instant a new claim takes to read the others' records and
+  write its own (`vebench.group.train_group`).
 
 The kernel releases a process's flock locks when it dies, however it dies (SIGKILL, OOM kill,
 a node's Slurm job cancelled), so a dead writer never leaves a stale lock behind. On Linux, NFS
