@@ -2,6 +2,7 @@
 (results/cpu/): the same tables, the same figures, the same claims. Regenerate it with
 `vebench report results/cpu --out reports/cpu` whenever results are added."""
 
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -48,7 +49,41 @@ def test_committed_tables_equal_the_regenerated_ones(regenerated, table):
     committed = pd.read_csv(ROOT / REPORT / table, dtype=str, keep_default_na=False)
     fresh = pd.read_csv(regenerated / table, dtype=str, keep_default_na=False)
     assert len(committed) > 0
-    pd.testing.assert_frame_equal(committed, fresh)
+    assert_same_table(committed, fresh)
+
+
+def assert_same_table(committed: pd.DataFrame, fresh: pd.DataFrame) -> None:
+    """Cell for cell the same text, except numbers that differ by the rounding of their last
+    digit (another CPU's vector kernels: `vebench.report.write.TABLE_DIGITS`)."""
+    assert list(committed.columns) == list(fresh.columns)
+    assert committed.shape == fresh.shape, (committed.shape, fresh.shape)
+    differ = []
+    for column in committed.columns:
+        for row, (a, b) in enumerate(zip(committed[column], fresh[column], strict=True)):
+            if a != b and not _same_number(a, b):
+                differ.append(f"row {row} {column}: committed {a!r}, regenerated {b!r}")
+    assert not differ, "\n".join(differ[:20])
+
+
+def _same_number(a: str, b: str) -> bool:
+    try:
+        x, y = float(a), float(b)
+    except ValueError:
+        return False
+    return math.isclose(x, y, rel_tol=1e-8, abs_tol=1e-12)
+
+
+def test_table_comparison_allows_last_digit_rounding_and_nothing_else():
+    base = pd.DataFrame({"estimate": ["-33.45947917", "0.5"], "verdict": ["supported", "x"]})
+    rounded = base.assign(estimate=["-33.45947916", "0.5"])
+    assert_same_table(base, rounded)
+    for changed in (
+        base.assign(estimate=["-33.4594", "0.5"]),
+        base.assign(verdict=["inconclusive", "x"]),
+        base.iloc[:1],
+    ):
+        with pytest.raises(AssertionError):
+            assert_same_table(base, changed)
 
 
 def test_committed_figures_and_markdown_are_the_regenerated_ones(regenerated):

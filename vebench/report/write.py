@@ -261,9 +261,16 @@ def _png(fig) -> bytes:
     return buffer.getvalue()
 
 
+# Significant digits of a table's floats. The last digits of a sum or a matrix product depend
+# on the CPU's vector kernels (BLAS on AVX2 or AVX-512), so the same results regenerated on
+# another machine would otherwise differ in the 16th digit.
+TABLE_DIGITS = 10
+
+
 def write_table(table: pd.DataFrame, path: Path) -> None:
-    """One table as CSV (`vebench time-table --csv`)."""
-    results.atomic_write(Path(path), table.to_csv(index=False))
+    """One table as CSV, floats to `TABLE_DIGITS` significant digits (`vebench time-table
+    --csv`)."""
+    results.atomic_write(Path(path), table.to_csv(index=False, float_format=f"%.{TABLE_DIGITS}g"))
 
 
 # The page checks itself once loaded: every figure decoded, nothing wider than the window
