@@ -67,15 +67,13 @@ def test_a_timed_iteration_fits_the_model_as_the_run_does():
     from vebench.suite import SeedGroup
 
     spec = _spec(model_schedule="paper")
-    timer = timing.GroupTimer(SeedGroup(spec, (0,), "ce learned"))
     # Bursts of 0.2 s, the median of 3 rounds: an interval call's fixed cost is about 0.03 s,
     # and with one round of 0.05 s bursts a loaded host (two training writers beside the test)
     # once timed the call at no iterations slower than the burst (an iteration cost of 0).
-    timer.calibrate(0.2)
+    group = SeedGroup(spec, (0,), "ce learned")
+    (timer,) = timing.measure([group], echo=lambda _: None, rounds=3, burst_s=0.2, load=lambda: 0.0)
     assert 1 <= timer.units["interval"] < 256
     assert timer.iteration_minibatches == 1.0
-    for _ in range(3):
-        timer.time_round(lambda: 0.0)
     c = timer.costs()
     assert c.iteration_minibatches == 1.0 and c.minibatch_s > 0 and c.iteration_s > 0
     assert c.interval_fixed_s > 0  # the call at no iterations: diagnostics, the state's copy
