@@ -7,7 +7,7 @@ for. For each configuration below (diminishing-horizon's cpu-scale groups on Inv
 their seeds 0-2 as one program, the budget shortened to `--steps` so that the whole check takes
 minutes), in turn, in one process:
 
-1. the group's parts are timed as `vebench time` does (`GroupTimer`: calibrate, `--rounds`
+1. the group's parts are timed as `vebench time` does (`timing.measure`: calibrate, `--rounds`
    rounds) and summed into the estimated training time of one program;
 2. the same group trains (`Trainer.train`), and its phases (prefill, training intervals,
    evaluation: what the time table counts, compilation excluded) are summed;
@@ -29,7 +29,7 @@ import statistics
 from pathlib import Path
 
 from vebench import suite as suites
-from vebench.timing import GroupTimer, train_seconds
+from vebench.timing import measure, train_seconds
 from vebench.train import host_load, make_train
 
 # diminishing-horizon's method rows at H = 5, and plain SAC (the ratio's denominator).
@@ -58,10 +58,7 @@ PHASES = ("prefill", "train", "evaluate")  # the time table's phases (`data.trai
 def timed_estimate(group: suites.SeedGroup, rounds: int, burst_s: float) -> tuple[dict, float]:
     """(`vebench time`'s estimate of one program's seconds per phase, the median load): prefill;
     train, the intervals' iterations and model minibatches; evaluate, the evaluations."""
-    timer = GroupTimer(group)
-    timer.calibrate(burst_s)
-    for _ in range(rounds):
-        timer.time_round(host_load)
+    (timer,) = measure([group], echo=lambda _: None, rounds=rounds, burst_s=burst_s, load=host_load)
     work, costs = timer.work, timer.costs()
     prefill, evaluate = costs.prefill_s, work.evals * costs.evaluate_s
     # These configurations analyse no targets (`analysis_s` is 0): the rest is the intervals'.
