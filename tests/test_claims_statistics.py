@@ -567,3 +567,54 @@ def test_a_claims_row_names_the_cell_its_note_comes_from():
     assert reason.endswith(
         f"; a: SAC CE oracle: {cells[0].note} (the notes of 1 more cell: claims_cells)"
     )
+
+
+def test_a_claims_reason_quotes_a_cell_that_holds_against_its_pooled_verdict():
+    # Claim 4 on two settings. ip: AE collapses, S(H=10) - S(H=1) per seed -190, -198, -206
+    # (supports). cp: AE learns faster at H = 10, differences 20, 21, 22: mean 21, sd 1, the
+    # paired interval 21 +- 4.302653 / sqrt(3) = [18.516, 23.484], above 0 with one-sided
+    # p = 3.8e-4 (t = 36.4 on 2 df), below Holm's 0.05 / 2: it contradicts on its own. The
+    # pool (0.792 and -0.042 of the scales) still supports the claim, and the reason says both.
+    def key(setting, h):
+        return (setting, "sac", "actor", "oracle", 1, h)
+
+    world = {
+        key("ip", 1): np.array([200.0, 210.0, 220.0]),
+        key("ip", 10): np.array([10.0, 12.0, 14.0]),
+        key("cp", 1): np.array([410.0, 411.0, 412.0]),
+        key("cp", 10): np.array([430.0, 432.0, 434.0]),
+    }
+    cells = [
+        claims.evaluate(
+            claims.Comparison(
+                4,
+                f"{s}: SAC AE oracle",
+                "S(H=10) - S(H=1)",
+                ((key(s, 10), 1.0), (key(s, 1), -1.0)),
+                "below",
+                0.0,
+                scale,
+            ),
+            world,
+            {},
+            "final return",
+        )
+        for s, scale in (("ip", 250.0), ("cp", 500.0))
+    ]
+    assert [c.verdict for c in cells] == ["supported", "contradicted"]
+
+    def row_of(cells):
+        table = claims.table(cells)
+        (row,) = table[(table.claim == 4) & (table.score == "final return")].itertuples()
+        return row
+
+    row = row_of(cells)
+    assert row.verdict == "supported"
+    assert row.cells == "1 support, 1 contradict on their own (Holm) of 2"
+    assert row.reason.startswith("the pooled 95% interval ")
+    assert row.reason.endswith(
+        "lies on the claim's side of the threshold; but 1 cell contradicts the claim on its own "
+        "(Holm): cp: SAC AE oracle, S(H=10) - S(H=1) = 21.000 [18.516, 23.484]"
+    )
+    # Without the dissenting setting the reason is the pooled interval alone.
+    assert row_of(cells[:1]).reason.endswith("lies on the claim's side of the threshold")

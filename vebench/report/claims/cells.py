@@ -265,9 +265,19 @@ def planned_seeds(cell: Cell) -> int | None:
     )
 
 
-def holm_counts(cells: list[Cell]) -> tuple[int, int]:
-    """Cells that support / contradict the claim on their own after Holm's correction."""
+def holding_cells(cells: list[Cell]) -> tuple[list[Cell], list[Cell]]:
+    """(the cells that support the claim on their own, those that contradict it) after Holm's
+    correction, each family the cells with at least `MIN_SEEDS` seeds."""
     usable = [c for c in cells if c.estimate.n >= MIN_SEEDS]
     support = stats.holm([c.p_support for c in usable], ALPHA)
     contradict = stats.holm([c.p_contradict for c in usable], ALPHA)
-    return sum(support), sum(contradict)
+    return (
+        [c for c, held in zip(usable, support, strict=True) if held],
+        [c for c, held in zip(usable, contradict, strict=True) if held],
+    )
+
+
+def holm_counts(cells: list[Cell]) -> tuple[int, int]:
+    """How many cells support / contradict the claim on their own (`holding_cells`)."""
+    support, contradict = holding_cells(cells)
+    return len(support), len(contradict)

@@ -13,6 +13,7 @@ from vebench.report.claims.cells import (
     MIN_SEEDS,
     SCORES,
     Cell,
+    holding_cells,
     holm_counts,
     planned_seeds,
     pooled,
@@ -219,7 +220,30 @@ def reason(
         "contradicted": "on the other side of",
         "inconclusive": "across",
     }.get(verdict, "across")
-    return f"the pooled 95% interval {pool.estimate.text(3)} lies {side} the threshold"
+    return f"the pooled 95% interval {pool.estimate.text(3)} lies {side} the threshold" + (
+        _dissent(verdict, cells)
+    )
+
+
+DISSENT_SHOWN = 2  # dissenting cells a claim's reason quotes; the rest are in claims_cells
+
+
+def _dissent(verdict: str, cells: list[Cell]) -> str:
+    """The cells that hold on their own (Holm) against a decided pooled verdict, quoted: the
+    pool averages over settings, and a setting where the claim fails must not vanish into a
+    'supported' (or the reverse)."""
+    support, contradict = holding_cells(cells)
+    against = {"supported": contradict, "contradicted": support}.get(verdict, [])
+    if not against:
+        return ""
+    side = "contradict" if verdict == "supported" else "support"
+    quoted = "; ".join(
+        f"{c.where}, {c.statistic} = {c.estimate.text(3)}" for c in against[:DISSENT_SHOWN]
+    )
+    more = len(against) - DISSENT_SHOWN
+    rest = f" and {more} more (claims_cells)" if more > 0 else ""
+    count = f"1 cell {side}s" if len(against) == 1 else f"{len(against)} cells {side}"
+    return f"; but {count} the claim on its own (Holm): {quoted}{rest}"
 
 
 def cells_table(cells: list[Cell]) -> pd.DataFrame:
