@@ -58,7 +58,7 @@ PHASES = ("prefill", "train", "evaluate")  # the time table's phases (`data.trai
 def timed_estimate(group: suites.SeedGroup, rounds: int, burst_s: float) -> tuple[dict, float]:
     """(`vebench time`'s estimate of one program's seconds per phase, the median load): prefill;
     train, the intervals' iterations and model minibatches; evaluate, the evaluations."""
-    (timer,) = measure([group], echo=lambda _: None, rounds=rounds, burst_s=burst_s, load=host_load)
+    (timer,) = measure([group], echo=lambda _: None, rounds=rounds, burst_s=burst_s)
     work, costs = timer.work, timer.costs()
     prefill, evaluate = costs.prefill_s, work.evals * costs.evaluate_s
     # These configurations analyse no targets (`analysis_s` is 0): the rest is the intervals'.

@@ -275,9 +275,3 @@ def holding_cells(cells: list[Cell]) -> tuple[list[Cell], list[Cell]]:
         [c for c, held in zip(usable, support, strict=True) if held],
         [c for c, held in zip(usable, contradict, strict=True) if held],
     )
-
-
-def holm_counts(cells: list[Cell]) -> tuple[int, int]:
-    """How many cells support / contradict the claim on their own (`holding_cells`)."""
-    support, contradict = holding_cells(cells)
-    return len(support), len(contradict)

@@ -14,7 +14,6 @@ from vebench.report.claims.cells import (
     SCORES,
     Cell,
     holding_cells,
-    holm_counts,
     planned_seeds,
     pooled,
 )
@@ -149,6 +148,7 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                 evidence = "the results hold no comparison this claim needs"
             noted = [c for c in mine if c.note]
             planned = _seeds_text(pools)
+            held = holding_cells(mine)  # Holm's once per row: counted and quoted
             rows.append(
                 {
                     "claim": number,
@@ -156,17 +156,17 @@ def table(cells: list[Cell]) -> pd.DataFrame:
                     "score": score,
                     "verdict": verdict,
                     "n": n,
-                    "cells": _cells_text(mine, decided),
+                    "cells": _cells_text(mine, decided, held),
                     "diverged": sum(c.diverged for c in used),
                     "seeds_for_power": planned,
                     "evidence": evidence,
-                    "reason": reason(verdict, pool, mine, pools) + _first_note(noted),
+                    "reason": reason(verdict, pool, mine, pools, held) + _first_note(noted),
                 }
             )
     return pd.DataFrame(rows)
 
 
-def _cells_text(mine: list[Cell], decided: list[Cell]) -> str:
+def _cells_text(mine: list[Cell], decided: list[Cell], held: tuple[list[Cell], list[Cell]]) -> str:
     """The row's count of cells: those that hold on their own (Holm) of the `decided` ones
     (enough seeds), and how many were left out for too few. Timings (claim 10) have no test,
     so no Holm count: how many of them are on each side."""
@@ -176,7 +176,7 @@ def _cells_text(mine: list[Cell], decided: list[Cell]) -> str:
         faster = sum(c.verdict == "supported" for c in mine)
         slower = sum(c.verdict == "contradicted" for c in mine)
         return f"{faster} support, {slower} contradict of {len(mine)} (one timing each: no test)"
-    support, contradict = holm_counts(mine)
+    support, contradict = map(len, held)
     short = len(mine) - len(decided)
     left_out = f"; {short} with fewer than {MIN_SEEDS} seeds left out" if short and decided else ""
     held = f"{support} support, {contradict} contradict on their own (Holm)"
@@ -197,9 +197,14 @@ def _first_note(noted: list[Cell]) -> str:
 
 
 def reason(
-    verdict: str, pool: Cell | None, cells: list[Cell], pools: dict[str, Cell | None]
+    verdict: str,
+    pool: Cell | None,
+    cells: list[Cell],
+    pools: dict[str, Cell | None],
+    held: tuple[list[Cell], list[Cell]],
 ) -> str:
-    """One line saying why. pools: the claim's pooled tests by half (`_pools_by_part`)."""
+    """One line saying why. pools: the claim's pooled tests by half (`_pools_by_part`); held:
+    the cells that support / contradict it on their own (`holding_cells(cells)`)."""
     if not cells:
         return "no configuration pair this claim compares was run"
     if verdict.startswith("too few seeds"):
@@ -221,18 +226,18 @@ def reason(
         "inconclusive": "across",
     }.get(verdict, "across")
     return f"the pooled 95% interval {pool.estimate.text(3)} lies {side} the threshold" + (
-        _dissent(verdict, cells)
+        _dissent(verdict, held)
     )
 
 
 DISSENT_SHOWN = 2  # dissenting cells a claim's reason quotes; the rest are in claims_cells
 
 
-def _dissent(verdict: str, cells: list[Cell]) -> str:
+def _dissent(verdict: str, held: tuple[list[Cell], list[Cell]]) -> str:
     """The cells that hold on their own (Holm) against a decided pooled verdict, quoted: the
     pool averages over settings, and a setting where the claim fails must not vanish into a
-    'supported' (or the reverse)."""
-    support, contradict = holding_cells(cells)
+    'supported' (or the reverse). held: `holding_cells` of the claim's cells."""
+    support, contradict = held
     against = {"supported": contradict, "contradicted": support}.get(verdict, [])
     if not against:
         return ""
