@@ -549,6 +549,33 @@ def test_claim_4_compares_the_longest_settled_horizon():
     assert claims.evaluate(cell, scores, {}, "final return").verdict == "too few seeds (n = 1)"
 
 
+def test_claim_8_compares_the_longest_settled_horizon():
+    # SAC-AE oracle on 3 seeds at H = 1, 3, 10 and seed 0 alone at H = 20, as in
+    # test_claim_4_compares_the_longest_settled_horizon: the gradient cell compares H = 10 with
+    # H = 1 and names H = 20 as waiting, rather than leave the claim with one common seed.
+    # Actor spreads (one interval per run): 1 at H = 1 and 3; e^2, e^2.5, e^3 at H = 10 for
+    # seeds 0, 1, 2. Log differences 2, 2.5, 3: mean 2.5, sd 0.5, interval 2.5 +- 4.302653 *
+    # 0.5 / sqrt(3) = [1.257931, 3.742069], above 0.
+    def key(h):
+        return ("ip", "sac", "actor", "oracle", 1, h)
+
+    spread = {1: [1.0] * 3, 3: [1.0] * 3, 10: list(np.exp([2.0, 2.5, 3.0])), 20: [50.0]}
+    runs = pd.DataFrame(
+        [(f"r{h}-{s}", s, *key(h)) for h, vs in spread.items() for s in range(len(vs))],
+        columns=["run_id", "seed", *claims.CONFIG],
+    )
+    metrics = pd.DataFrame(
+        [(f"r{h}-{s}", "actor_grad_std", v) for h, vs in spread.items() for s, v in enumerate(vs)],
+        columns=["run_id", "metric", "value"],
+    )
+    (cell,) = claims.gradient_cells(runs, metrics)
+    assert cell.statistic == ("log mean actor_grad_std: H=10 minus H=1; H=20 waits (1 of 3 seeds)")
+    assert cell.estimate.n == 3
+    assert cell.estimate.value == pytest.approx(2.5, abs=1e-9)
+    assert (cell.estimate.lo, cell.estimate.hi) == pytest.approx((1.257931, 3.742069), abs=1e-5)
+    assert cell.verdict == "supported"
+
+
 def test_a_claims_row_names_the_cell_its_note_comes_from():
     # Two CE oracle curves (settings a and b); each claim-1 cell carries its own peak note.
     # The claim's row quotes the first and names it, and counts the other.

@@ -19,7 +19,13 @@ from vebench.report.claims.cells import (
     Comparison,
     evaluate,
 )
-from vebench.report.claims.returns import config_label, horizon_curves, long_curve_horizons
+from vebench.report.claims.returns import (
+    config_label,
+    horizon_curves,
+    long_curve_horizons,
+    reaches_long_h,
+    settled_curve,
+)
 
 GRADIENT_FLAT = float(np.log(2.0))  # "flat": the critic's spread changes by less than 2x
 
@@ -69,9 +75,11 @@ def _vanished_note(keys, vanished: dict, part: str) -> str:
 
 
 def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
-    """Per AE curve with two H > 0 reaching `returns.LONG_H`, the log of each run's mean over
-    training of its gradient std (`per_run_log_spread`): the actor's at Hmax minus at Hmin
-    above 0 (it grows), the critic's within +-log 2 (flat)."""
+    """Per AE curve with two H > 0 reaching `returns.LONG_H`, over its settled points
+    (`returns.settled_curve`, as claim 4's cells: a horizon still waiting for seeds is named,
+    not compared), the log of each run's mean over training of its gradient std
+    (`per_run_log_spread`): the actor's at Hmax minus at Hmin above 0 (it grows), the critic's
+    within +-log 2 (flat)."""
     cells = []
     for metric, part, kind, threshold in (
         ("actor_grad_std", "actor", "above", 0.0),
@@ -79,7 +87,8 @@ def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
     ):
         per_run, vanished = per_run_log_spread(metrics[metrics.metric == metric], runs)
         for agent in ("sac", "ddpg"):
-            for key, curve in horizon_curves(per_run, agent, ("actor",)).items():
+            for key, full in horizon_curves(per_run, agent, ("actor",)).items():
+                curve, waiting = settled_curve(full, per_run, reaches_long_h)
                 hs = long_curve_horizons(curve)
                 if hs is None:
                     continue
@@ -87,7 +96,8 @@ def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
                 c = Comparison(
                     8,
                     config_label(*key) + f" ({part})",
-                    f"log mean {metric}: H={hs[-1]} minus H={hs[0]}",
+                    f"log mean {metric}: H={hs[-1]} minus H={hs[0]}"
+                    + (f"; {waiting}" if waiting else ""),
                     terms,
                     kind,
                     threshold,

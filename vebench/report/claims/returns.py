@@ -146,12 +146,17 @@ def long_curve_horizons(curve: dict[int, tuple]) -> list[int] | None:
     return hs if len(hs) >= 2 and hs[-1] >= LONG_H else None
 
 
+def reaches_long_h(curve: dict[int, tuple]) -> bool:
+    """Whether a horizon curve tests the long-horizon claims (4, 5, 8): `long_curve_horizons`."""
+    return long_curve_horizons(curve) is not None
+
+
 def degradation(scores, scale, agent: str, claim: int, models) -> list[Comparison]:
     """Per AE curve with two H > 0 reaching `LONG_H`: S(Hmax) - S(Hmin) < 0 (Hmin: the shortest
     H > 0), over its settled points (`settled_curve`) where those still reach `LONG_H`."""
     out = []
     for key, full in horizon_curves(scores, agent, ("actor",)).items():
-        curve, waiting = settled_curve(full, scores, lambda c: long_curve_horizons(c) is not None)
+        curve, waiting = settled_curve(full, scores, reaches_long_h)
         hs = long_curve_horizons(curve)
         if hs is None or key[3] not in models:
             continue
