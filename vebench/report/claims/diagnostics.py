@@ -22,9 +22,8 @@ from vebench.report.claims.cells import (
 from vebench.report.claims.returns import (
     config_label,
     horizon_curves,
-    long_curve_horizons,
-    reaches_long_h,
-    settled_curve,
+    longest_against_shortest,
+    with_waiting,
 )
 
 GRADIENT_FLAT = float(np.log(2.0))  # "flat": the critic's spread changes by less than 2x
@@ -76,8 +75,8 @@ def _vanished_note(keys, vanished: dict, part: str) -> str:
 
 def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
     """Per AE curve with two H > 0 reaching `returns.LONG_H`, over its settled points
-    (`returns.settled_curve`, as claim 4's cells: a horizon still waiting for seeds is named,
-    not compared), the log of each run's mean over training of its gradient std
+    (`returns.longest_against_shortest`, as claim 4's cells: a horizon still waiting for seeds
+    is named, not compared), the log of each run's mean over training of its gradient std
     (`per_run_log_spread`): the actor's at Hmax minus at Hmin above 0 (it grows), the critic's
     within +-log 2 (flat)."""
     cells = []
@@ -88,16 +87,14 @@ def gradient_cells(runs: pd.DataFrame, metrics: pd.DataFrame) -> list[Cell]:
         per_run, vanished = per_run_log_spread(metrics[metrics.metric == metric], runs)
         for agent in ("sac", "ddpg"):
             for key, full in horizon_curves(per_run, agent, ("actor",)).items():
-                curve, waiting = settled_curve(full, per_run, reaches_long_h)
-                hs = long_curve_horizons(curve)
-                if hs is None:
+                contrast = longest_against_shortest(full, per_run)
+                if contrast is None:
                     continue
-                terms = ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0))
+                (hi, lo), terms, waiting = contrast
                 c = Comparison(
                     8,
                     config_label(*key) + f" ({part})",
-                    f"log mean {metric}: H={hs[-1]} minus H={hs[0]}"
-                    + (f"; {waiting}" if waiting else ""),
+                    with_waiting(f"log mean {metric}: H={hi} minus H={lo}", waiting),
                     terms,
                     kind,
                     threshold,

@@ -127,9 +127,11 @@ def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
             Comparison(
                 claim,
                 config_label(*key),
-                f"gain/step of H 0->{hs[1]} minus the mean "
-                f"gain/step after it (H = {','.join(map(str, hs))})"
-                + (f"; {waiting}" if waiting else ""),
+                with_waiting(
+                    f"gain/step of H 0->{hs[1]} minus the mean "
+                    f"gain/step after it (H = {','.join(map(str, hs))})",
+                    waiting,
+                ),
                 terms,
                 "above",
                 0.0,
@@ -146,26 +148,41 @@ def long_curve_horizons(curve: dict[int, tuple]) -> list[int] | None:
     return hs if len(hs) >= 2 and hs[-1] >= LONG_H else None
 
 
-def reaches_long_h(curve: dict[int, tuple]) -> bool:
-    """Whether a horizon curve tests the long-horizon claims (4, 5, 8): `long_curve_horizons`."""
+def _reaches_long_h(curve: dict[int, tuple]) -> bool:
     return long_curve_horizons(curve) is not None
+
+
+def longest_against_shortest(full: dict[int, tuple], scores):
+    """The contrast of the long-horizon claims (4, 5, 8) on a horizon curve (`horizon_curves`):
+    ((Hmax, Hmin), terms S(Hmax) - S(Hmin), waiting), over its settled points (`settled_curve`)
+    where those have two H > 0 and reach `LONG_H`; else None. waiting: `settled_curve`'s note,
+    to go after the statistic (`with_waiting`)."""
+    curve, waiting = settled_curve(full, scores, _reaches_long_h)
+    hs = long_curve_horizons(curve)
+    if hs is None:
+        return None
+    return (hs[-1], hs[0]), ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0)), waiting
+
+
+def with_waiting(statistic: str, waiting: str) -> str:
+    """A cell's statistic followed by the horizons its curve left out for waiting for seeds."""
+    return statistic + (f"; {waiting}" if waiting else "")
 
 
 def degradation(scores, scale, agent: str, claim: int, models) -> list[Comparison]:
     """Per AE curve with two H > 0 reaching `LONG_H`: S(Hmax) - S(Hmin) < 0 (Hmin: the shortest
-    H > 0), over its settled points (`settled_curve`) where those still reach `LONG_H`."""
+    H > 0), over its settled points (`longest_against_shortest`)."""
     out = []
     for key, full in horizon_curves(scores, agent, ("actor",)).items():
-        curve, waiting = settled_curve(full, scores, reaches_long_h)
-        hs = long_curve_horizons(curve)
-        if hs is None or key[3] not in models:
+        contrast = longest_against_shortest(full, scores) if key[3] in models else None
+        if contrast is None:
             continue
-        terms = ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0))
+        (hi, lo), terms, waiting = contrast
         out.append(
             Comparison(
                 claim,
                 config_label(*key),
-                f"S(H={hs[-1]}) - S(H={hs[0]})" + (f"; {waiting}" if waiting else ""),
+                with_waiting(f"S(H={hi}) - S(H={lo})", waiting),
                 terms,
                 "below",
                 0.0,

@@ -179,8 +179,8 @@ def _cells_text(mine: list[Cell], decided: list[Cell], held: tuple[list[Cell], l
     support, contradict = map(len, held)
     short = len(mine) - len(decided)
     left_out = f"; {short} with fewer than {MIN_SEEDS} seeds left out" if short and decided else ""
-    held = f"{support} support, {contradict} contradict on their own (Holm)"
-    return f"{held} of {len(decided or mine)}{left_out}"
+    holding = f"{support} support, {contradict} contradict on their own (Holm)"
+    return f"{holding} of {len(decided or mine)}{left_out}"
 
 
 def _first_note(noted: list[Cell]) -> str:
