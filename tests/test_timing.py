@@ -59,21 +59,26 @@ def test_train_seconds_is_the_sum_of_the_parts():
     assert timing.train_seconds(timing.Workload(344, 0, 2, 0), fixed) == pytest.approx(5.84)
 
 
-def test_a_timed_iteration_fits_the_model_as_the_run_does():
+def test_a_timed_iteration_fits_the_model_as_the_run_does(monkeypatch):
     """CE on the learned model, paper schedule: from the prefilled replay of 256 transitions
     a step fits floor((256 + i) / 256) = 1 minibatch for i < 256, so a timed burst of fewer
     iterations fits one per iteration, inside `iteration_s`; the estimate adds the other
-    433 - 344 = 89 at `minibatch_s`."""
+    433 - 344 = 89 at `minibatch_s`. A burst past the 255th iteration counts the second
+    minibatch of each later step: 300 iterations fit 255 + 45 x 2 = 345, 1.15 per iteration."""
     from vebench.suite import SeedGroup
 
     spec = _spec(model_schedule="paper")
+    # A burst's size follows the host's speed (CI once ran 292 iterations in 0.2 s), so the
+    # bursts are capped at 200 iterations to stay in the one-minibatch range on any host.
     # Bursts of 0.2 s, the median of 3 rounds: an interval call's fixed cost is about 0.03 s,
     # and with one round of 0.05 s bursts a loaded host (two training writers beside the test)
     # once timed the call at no iterations slower than the burst (an iteration cost of 0).
+    monkeypatch.setattr(timing, "MAX_UNITS", 200)
     group = SeedGroup(spec, (0,), "ce learned")
     (timer,) = timing.measure([group], echo=lambda _: None, rounds=3, burst_s=0.2, load=lambda: 0.0)
-    assert 1 <= timer.units["interval"] < 256
+    assert 1 <= timer.units["interval"] <= 200
     assert timer.iteration_minibatches == 1.0
+    assert timer._fitted_per_iteration(300) == pytest.approx(1.15)
     c = timer.costs()
     assert c.iteration_minibatches == 1.0 and c.minibatch_s > 0 and c.iteration_s > 0
     assert c.interval_fixed_s > 0  # the call at no iterations: diagnostics, the state's copy
