@@ -78,7 +78,7 @@ def test_a_timed_iteration_fits_the_model_as_the_run_does(monkeypatch):
     (timer,) = timing.measure([group], echo=lambda _: None, rounds=3, burst_s=0.2, load=lambda: 0.0)
     assert 1 <= timer.units["interval"] <= 200
     assert timer.iteration_minibatches == 1.0
-    assert timer._fitted_per_iteration(300) == pytest.approx(1.15)
+    assert timer.fitted_per_iteration(300) == pytest.approx(1.15)
     c = timer.costs()
     assert c.iteration_minibatches == 1.0 and c.minibatch_s > 0 and c.iteration_s > 0
     assert c.interval_fixed_s > 0  # the call at no iterations: diagnostics, the state's copy

@@ -192,9 +192,9 @@ class GroupTimer:
                 seconds = self._call(part, units)
             self.units[part] = int(min(max(round(units * burst_s / seconds), 1), MAX_UNITS))
         if "interval" in self.units:
-            self.iteration_minibatches = self._fitted_per_iteration(self.units["interval"])
+            self.iteration_minibatches = self.fitted_per_iteration(self.units["interval"])
 
-    def _fitted_per_iteration(self, units: int) -> float:
+    def fitted_per_iteration(self, units: int) -> float:
         """Model minibatches per iteration of an `interval` call of `units` iterations from the
         timed state (the same for every call: each starts from that state)."""
         import numpy as np

@@ -141,7 +141,7 @@ def diminishing(scores, scale, agent: str, claim: int) -> list[Comparison]:
     return out
 
 
-def long_curve_horizons(curve: dict[int, tuple]) -> list[int] | None:
+def _long_curve_horizons(curve: dict[int, tuple]) -> list[int] | None:
     """The H > 0 of a horizon curve (`horizon_curves`), shortest first, where it has two and
     reaches `LONG_H`; else None."""
     hs = [h for h in curve if h > 0]
@@ -149,7 +149,7 @@ def long_curve_horizons(curve: dict[int, tuple]) -> list[int] | None:
 
 
 def _reaches_long_h(curve: dict[int, tuple]) -> bool:
-    return long_curve_horizons(curve) is not None
+    return _long_curve_horizons(curve) is not None
 
 
 def longest_against_shortest(full: dict[int, tuple], scores):
@@ -158,7 +158,7 @@ def longest_against_shortest(full: dict[int, tuple], scores):
     where those have two H > 0 and reach `LONG_H`; else None. waiting: `settled_curve`'s note,
     to go after the statistic (`with_waiting`)."""
     curve, waiting = settled_curve(full, scores, _reaches_long_h)
-    hs = long_curve_horizons(curve)
+    hs = _long_curve_horizons(curve)
     if hs is None:
         return None
     return (hs[-1], hs[0]), ((curve[hs[-1]], 1.0), (curve[hs[0]], -1.0)), waiting
@@ -174,7 +174,9 @@ def degradation(scores, scale, agent: str, claim: int, models) -> list[Compariso
     H > 0), over its settled points (`longest_against_shortest`)."""
     out = []
     for key, full in horizon_curves(scores, agent, ("actor",)).items():
-        contrast = longest_against_shortest(full, scores) if key[3] in models else None
+        if key[3] not in models:
+            continue
+        contrast = longest_against_shortest(full, scores)
         if contrast is None:
             continue
         (hi, lo), terms, waiting = contrast
