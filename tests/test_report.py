@@ -741,16 +741,18 @@ def test_a_particles_row_without_its_plain_agent_is_timed_against_its_own_h0(wor
     assert table[("SAC-CE (oracle)", 5)] == 1.5
 
 
-def test_time_table_says_how_loaded_the_host_was(tmp_path):
+def test_time_table_says_how_loaded_and_how_fast_the_host_was(tmp_path):
     """Plain SAC trained at load 1.0 throughout, CE H = 5 at 2, 3, 4, 5 over its four intervals
-    (mean 3.5), on 2 cores: the cells carry those loads, the SAC-CE row their range."""
+    (mean 3.5), on 2 cores: the cells carry those loads, the SAC-CE row their range. The host's
+    speed (the same for every seed of a program): 40 GFLOP/s under SAC, 10, 10, 14, 14 under CE
+    (mean 12)."""
     store, prov = tmp_path / "store", {**PROV, "host_cores": 2}
     env = "inverted_pendulum"
     add_group(
         store,
         RunSpec(env=env),
         lambda s: 100.0,
-        extra={"host_load": lambda s, i: 1.0},
+        extra={"host_load": lambda s, i: 1.0, "host_gflops": lambda s, i: 40.0},
         seeds=(0, 1),
         prov=prov,
     )
@@ -759,7 +761,10 @@ def test_time_table_says_how_loaded_the_host_was(tmp_path):
         store,
         ce,
         lambda s: 200.0,
-        extra={"host_load": lambda s, i: 2.0 + i},
+        extra={
+            "host_load": lambda s, i: 2.0 + i,
+            "host_gflops": lambda s, i: 10.0 if i < 2 else 14.0,
+        },
         seeds=(0, 1),
         prov=prov,
     )
@@ -773,10 +778,15 @@ def test_time_table_says_how_loaded_the_host_was(tmp_path):
     assert cells.loc[("SAC-CE (oracle)", 0), "host_load"] == pytest.approx(1.0)
     assert cells.loc[("SAC-CE (oracle)", 5), "host_cores"] == 2
     assert math.isnan(cells.loc[("SAC-Retrace", 5), "host_load"])
-    rows = timetable.wide(table, compare_paper=False).set_index("method")["host load"]
-    assert rows["SAC-CE (oracle)"] == "1.0-3.5 of 2 cores"
-    assert rows["SAC-Retrace"] == "1.0 of 2 cores"  # its H = 0 cell is plain SAC's
-    assert "host load" in timetable.markdown(table, compare_paper=False)
+    assert cells.loc[("SAC-CE (oracle)", 5), "host_gflops"] == pytest.approx(12.0)
+    assert cells.loc[("SAC-CE (oracle)", 0), "host_gflops"] == pytest.approx(40.0)
+    assert math.isnan(cells.loc[("SAC-Retrace", 5), "host_gflops"])
+    wide = timetable.wide(table, compare_paper=False).set_index("method")
+    assert wide.loc["SAC-CE (oracle)", "host load"] == "1.0-3.5 of 2 cores"
+    assert wide.loc["SAC-Retrace", "host load"] == "1.0 of 2 cores"  # its H = 0: plain SAC's
+    assert wide.loc["SAC-CE (oracle)", "host speed"] == "12-40 GFLOP/s"
+    assert wide.loc["SAC-Retrace", "host speed"] == "40 GFLOP/s"
+    assert "host speed" in timetable.markdown(table, compare_paper=False)
 
 
 def test_report_cli_and_time_table_cli(worlds, tmp_path):

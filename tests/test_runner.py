@@ -247,6 +247,7 @@ SMOKE_METRICS = {
     "time_train_s",
     "time_eval_s",
     "host_load",
+    "host_gflops",
 }
 
 

@@ -112,6 +112,7 @@ def test_time_measures_every_group_and_writes_its_rows(tiny, tmp_path):
     assert rows.config_id.is_unique and (rows.suite == "tiny").all()
     assert rows.git_commit.notna().all() and rows.device.str.startswith("cpu").all()
     assert (rows.estimator == timing.ESTIMATOR).all()
+    assert (rows.host_gflops > 0).all() and (rows.host_cpu.str.len() > 0).all()
     read = timing.read_timings(tmp_path)
     assert len(read) == 2 and set(read.timings_file) == {str(files[0])}
     assert "sac-retrace H=2 P=1 on point_mass | 2 |" in result.output

@@ -50,11 +50,13 @@ def test_metrics_shapes_and_budget(sac_trainer):
         "time_train_s",
         "time_eval_s",
         "host_load",
+        "host_gflops",
     ):
         assert res.metrics[name].shape == (2, 2), name
     steps = res.metrics["env_steps"]
     assert steps[-1, 0] == 600  # the budget, exactly
     assert np.all(np.isfinite(res.metrics["critic_loss"]))
+    assert np.all(res.metrics["host_gflops"] > 0)
     assert not np.allclose(res.metrics["critic_loss"][:, 0], res.metrics["critic_loss"][:, 1])
     assert res.compile_s > 0 and res.phase_s["train"] > 0
 

@@ -21,7 +21,6 @@ import hashlib
 import io
 import json
 import os
-import platform
 import secrets
 import subprocess
 from importlib import metadata
@@ -30,6 +29,7 @@ from typing import Any
 
 import pandas as pd
 
+from vebench import hostspeed
 from vebench.outputs import WriteError
 
 RUN_COLUMNS_FIRST = (
@@ -113,7 +113,7 @@ def provenance() -> dict[str, Any]:
         "git_commit": commit,
         "versions": json.dumps(versions, sort_keys=True),
         "device": f"{device.platform}:{getattr(device, 'device_kind', device.platform)}",
-        "host_cpu": platform.processor() or platform.machine(),
+        "host_cpu": hostspeed.cpu_model(),
         "host_cores": os.cpu_count() or 0,
     }
 

@@ -156,6 +156,7 @@ class GroupTimer:
         self.samples: dict[str, list[float]] = {part: [] for part in self.parts}
         self.fixed: dict[str, list[float]] = {part: [] for part in COUNTED_PARTS}
         self.loads: list[float] = []
+        self.speeds: list[float] = []  # the host's GFLOP/s after each round (`vebench.hostspeed`)
 
     @property
     def parts(self) -> list[str]:
@@ -203,10 +204,10 @@ class GroupTimer:
         after = float(np.asarray(metrics["model_minibatches"])[0])
         return (after - float(np.asarray(self.state.model_minibatches)[0])) / units
 
-    def time_round(self, load: Callable[[], float]) -> None:
-        """Time each part once and record the host's load after the round: a counted part at
-        its burst's units and at none, its cost per unit the difference over the units (at
-        least 0) and its fixed cost the call at none."""
+    def time_round(self, load: Callable[[], float], speed: Callable[[], float]) -> None:
+        """Time each part once and record the host's load and speed after the round: a counted
+        part at its burst's units and at none, its cost per unit the difference over the units
+        (at least 0) and its fixed cost the call at none."""
         for part in self.parts:
             if part not in COUNTED_PARTS:
                 self.samples[part].append(self._call(part, 1))
@@ -216,6 +217,7 @@ class GroupTimer:
             self.samples[part].append(max(burst - fixed, 0.0) / units)
             self.fixed[part].append(fixed)
         self.loads.append(load())
+        self.speeds.append(speed())
 
     def costs(self) -> PartCosts:
         """Each part's median over the rounds timed so far."""
@@ -279,15 +281,19 @@ def measure(
     burst_s: float = BURST_S,
     load: Callable[[], float] | None = None,
     on_round: Callable[[list[GroupTimer], int], None] | None = None,
+    speed: Callable[[], float] | None = None,
 ) -> list[GroupTimer]:
     """Compile and prefill every group, then `rounds` rounds, each timing every part of every
     group once in turn (`GroupTimer.time_round`); `on_round(timers, r)` after each round (to
     save what is measured so far). Holds every group's programs and state at once, so it stops
     (`MapLimitError`, before any round) as soon as the groups compiled so far project past the
-    kernel's memory-map limit (`check_map_budget`)."""
+    kernel's memory-map limit (`check_map_budget`). `load` and `speed` measure the host after
+    each group's round (default: its load average and `hostspeed.matmul_gflops`)."""
+    from vebench import hostspeed
     from vebench.train import host_load
 
     load = load or host_load
+    speed = speed or hostspeed.matmul_gflops
     timers = []
     start = memory_maps()
     for i, group in enumerate(groups, 1):
@@ -300,7 +306,7 @@ def measure(
             check_map_budget(start[0], now[0], now[1], i, len(groups))
     for r in range(1, rounds + 1):
         for timer in timers:
-            timer.time_round(load)
+            timer.time_round(load, speed)
         echo(f"[round {r}/{rounds}] {len(timers)} groups timed")
         if on_round is not None:
             on_round(timers, r)
@@ -328,6 +334,7 @@ def timing_row(timer: GroupTimer, tags: dict, prov: dict, measured_at: str) -> d
         "compile_s": timer.compile_s,
         "rounds": len(timer.loads),
         "host_load": statistics.median(timer.loads) if timer.loads else float("nan"),
+        "host_gflops": statistics.median(timer.speeds) if timer.speeds else float("nan"),
         "estimator": ESTIMATOR,
         **prov,
         "measured_at": measured_at,

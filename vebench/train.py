@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from vebench import diagnostics
+from vebench import diagnostics, hostspeed
 from vebench.checkpoint import TrainCheckpoint
 from vebench.programs import RunPrograms, TrainState
 from vebench.spec import RunSpec
@@ -188,6 +188,7 @@ class Trainer:
             row["time_train_s"] = np.full(n, t1 - t0)
             row["time_eval_s"] = np.full(n, t2 - t_eval)
             row["host_load"] = np.full(n, host_load())
+            row["host_gflops"] = np.full(n, hostspeed.matmul_gflops())
             if self.programs.tv_oracle is not None:
                 analyse = compiled("target_variance")
                 t2 = time.perf_counter()

@@ -31,6 +31,8 @@ SETTING_FIELDS = tuple(
 # model-schedule): runs that differ from their environment's main setting only in one of these
 # are drawn there (`figures.ablation`), and `load` keys them by `setting_but_<field>`.
 ABLATED_FIELDS = ("discount", "model_schedule")
+# Host measurements of every interval that `per_run` averages over a run (`vebench.hostspeed`).
+HOST_SUMMARIES = ("host_load", "host_gflops")
 # Columns that exist only in runs of newer code; filled so that old stores load.
 OPTIONAL_COLUMNS = {
     "suite": "unknown",
@@ -43,6 +45,7 @@ OPTIONAL_COLUMNS = {
     "error": "",
     "resumed_from_interval": 0,  # runs from before mid-run checkpoints were never resumed
     "host_cores": np.nan,
+    "host_cpu": "unknown",
 }
 # The columns that name the program that trained a run: the runs of one vmapped program share
 # them (a group trained a seed at a time with `--seeds` is one program per seed).
@@ -296,8 +299,9 @@ def training_seconds(runs: pd.DataFrame) -> pd.Series:
 def per_run(res: Results) -> pd.DataFrame:
     """One row per run that has evaluations: identity, status, final return (the last
     evaluation) and AUC (the mean evaluation return over training, `area_under_curve`); a
-    diverged run scored by the diverged-run rule (`scores`); host_load, the mean over its
-    intervals of the host's load average (NaN for runs from before it was recorded)."""
+    diverged run scored by the diverged-run rule (`scores`); host_load and host_gflops, the
+    means over its intervals of the host's load average and speed (NaN for runs from before
+    they were recorded)."""
     curves = metric_frame(res, "eval_return")
     if curves.empty:
         return pd.DataFrame(columns=["run_id", "setting", "final", "auc"])
@@ -330,12 +334,15 @@ def per_run(res: Results) -> pd.DataFrame:
         "program_seeds",
         "started_at",
         "host_cores",
+        "host_cpu",
     ]
     runs = res.runs.assign(training_s=training_seconds(res.runs))
-    load = res.metrics[res.metrics.metric == "host_load"].groupby("run_id").value.mean()
-    load = load.rename("host_load")
     keys.append("training_s")
-    return summary.merge(runs[keys], on="run_id").merge(load, on="run_id", how="left")
+    summary = summary.merge(runs[keys], on="run_id")
+    for metric in HOST_SUMMARIES:
+        mean = res.metrics[res.metrics.metric == metric].groupby("run_id").value.mean()
+        summary = summary.merge(mean.rename(metric), on="run_id", how="left")
+    return summary
 
 
 def target_variance_frame(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:

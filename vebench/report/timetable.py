@@ -15,7 +15,8 @@ timed by several measurements is one of those that timed H = 0, the newest estim
 quietest). Beside each cell, `host_load`: the median over its programs of the host's 1-minute load
 average during training (`vebench.train.host_load`), and `host_cores`: a load above the cores means
 the program shared them, and its time is not the method's alone (NaN for runs from before the load
-was recorded).
+was recorded); `host_gflops`: the median over its programs of the host's speed on a fixed kernel
+(`vebench.hostspeed`), which tells a slower host from a busier one (NaN before it was recorded).
 """
 
 from __future__ import annotations
@@ -76,16 +77,17 @@ def _row_name(agent: str, expansion: str, model: str, particles: int) -> str:
 
 def measured(summary: pd.DataFrame) -> pd.DataFrame:
     """Long table: setting, env, method, agent, expansion, model, particles, horizon, seconds,
-    ratio_h0, programs, seeds_per_program, device, host_load, host_cores. summary: `data.per_run`
-    rows (runs with evaluations; failed runs have none and are not timed), whose program
-    seconds are `training_s` (`data.training_seconds`: a resumed run's phases over all its
-    programs), or rows without it (`timed`'s), whose seconds are wall minus compile."""
+    ratio_h0, programs, seeds_per_program, device, host_load, host_cores, host_gflops.
+    summary: `data.per_run` rows (runs with evaluations; failed runs have none and are not
+    timed), whose program seconds are `training_s` (`data.training_seconds`: a resumed run's
+    phases over all its programs), or rows without it (`timed`'s), whose seconds are wall minus
+    compile."""
     s = summary.assign(
         train_s=summary.training_s
         if "training_s" in summary
         else summary.wall_s - summary.compile_s.fillna(0.0)
     )
-    for column in ("host_load", "host_cores"):
+    for column in ("host_load", "host_cores", "host_gflops"):
         if column not in s:
             s[column] = np.nan
     config = ["setting", "env", "agent", "expansion", "model", "particles", "horizon"]
@@ -99,6 +101,7 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
             device=("device", lambda d: ",".join(sorted(set(d)))),
             host_load=("host_load", "median"),
             host_cores=("host_cores", "max"),
+            host_gflops=("host_gflops", "median"),
         )
         .reset_index()
     )
@@ -202,7 +205,8 @@ def timing_check(timed_table: pd.DataFrame, walls_table: pd.DataFrame) -> pd.Dat
     their ratio wall / timed and each one's host load; the plain H = 0 cell once per setting,
     agent and particles (`measured` repeats it in every method's row)."""
     columns = ["setting", "method", "horizon", "seeds_per_program", "timed_s", "wall_s"]
-    columns += ["wall_over_timed", "timed_host_load", "wall_host_load", "device"]
+    columns += ["wall_over_timed", "timed_host_load", "wall_host_load"]
+    columns += ["timed_host_gflops", "wall_host_gflops", "device"]
     if timed_table.empty or walls_table.empty:
         return pd.DataFrame(columns=columns)
     keys = ["setting", "method", "horizon", "seeds_per_program", "device"]
@@ -227,13 +231,16 @@ def timing_check(timed_table: pd.DataFrame, walls_table: pd.DataFrame) -> pd.Dat
         wall_over_timed=both.seconds_wall / both.seconds_timed,
         timed_host_load=both.host_load_timed,
         wall_host_load=both.host_load_wall,
+        timed_host_gflops=both.host_gflops_timed,
+        wall_host_gflops=both.host_gflops_wall,
     )[columns].sort_values(["setting", "method", "seeds_per_program", "horizon"], ignore_index=True)
 
 
 CHECK_NOTE = (
     "every configuration both timed by `vebench time` and trained: the timed estimate beside "
     "the full-run wall (seconds of one program, compilation excluded), wall / timed, and the "
-    "host's load during each (the walls of runs from before the load was recorded: blank)"
+    "host's load and speed (GFLOP/s of `vebench.hostspeed`'s kernel) during each (the walls "
+    "of runs from before they were recorded: blank)"
 )
 
 
@@ -273,7 +280,9 @@ NOTE = (
     "its own H=0) in programs of as many seeds (a method trained in programs of different "
     "seed counts has a row per count); host load: the range over the row's cells of the "
     "median 1-minute load average while they trained, of the host's cores (above them, the "
-    "programs shared the CPU; blank: not recorded)"
+    "programs shared the CPU; blank: not recorded); host speed: the range over the row's "
+    "cells of the median GFLOP/s of a fixed kernel while they trained (`vebench.hostspeed`: "
+    "times of hosts of different speed are not the methods' differences; blank: not recorded)"
 )
 TIMED_NOTE = (
     "times: the estimated training time of one program, compilation excluded, from `vebench "
@@ -282,7 +291,8 @@ TIMED_NOTE = (
     "in the same setting (a row with P particles and no plain agent of its P: to its own H=0), "
     "within one measurement; a configuration timed by several measurements: of those that "
     "timed H=0, the newest estimator's (the column estimator), the quietest (lowest load per "
-    "core); host load: the median 1-minute load average during the measurement"
+    "core); host load: the median 1-minute load average during the measurement; host speed: "
+    "the median GFLOP/s of a fixed kernel during it (`vebench.hostspeed`; blank: not recorded)"
 )
 PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
 
@@ -295,6 +305,16 @@ def _load_range(cells: pd.DataFrame) -> str:
     lo, hi = loads.min(), loads.max()
     text = f"{lo:.1f}" if lo == hi else f"{lo:.1f}-{hi:.1f}"
     return text + (f" of {int(cores.max())} cores" if not cores.empty else "")
+
+
+def _speed_range(cells: pd.DataFrame) -> str:
+    """'38-41 GFLOP/s' over the cells with a recorded host speed (`vebench.hostspeed`); ''
+    without one."""
+    speeds = cells.host_gflops.dropna() if "host_gflops" in cells else pd.Series(dtype=float)
+    if speeds.empty:
+        return ""
+    lo, hi = speeds.min(), speeds.max()
+    return (f"{lo:.0f}" if round(lo) == round(hi) else f"{lo:.0f}-{hi:.0f}") + " GFLOP/s"
 
 
 def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
@@ -324,6 +344,7 @@ def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
         row["device"] = g.device.iloc[0]
         row["seeds/program"] = str(int(g.seeds_per_program.iloc[0]))
         row["host load"] = _load_range(g)
+        row["host speed"] = _speed_range(g)
         rows.append(row)
     return pd.DataFrame(rows)
 

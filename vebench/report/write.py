@@ -60,10 +60,11 @@ def summary_table(per_run: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:
 
 def provenance_table(runs: pd.DataFrame) -> pd.DataFrame:
     """Runs grouped by where and how they were made: store, suite, scale, commit, versions,
-    device; with their seeds, statuses and time span."""
-    keys = ["store", "suite", "scale", "git_commit", "versions", "device"]
+    device, host CPU (`vebench.hostspeed.cpu_model`; runs from before it named the model record
+    the machine type); with their seeds, statuses and time span."""
+    keys = ["store", "suite", "scale", "git_commit", "versions", "device", "host_cpu"]
     rows = []
-    for key, g in runs.fillna({"suite": "", "scale": ""}).groupby(keys):
+    for key, g in runs.fillna({"suite": "", "scale": "", "host_cpu": ""}).groupby(keys):
         rows.append(
             {
                 **dict(zip(keys, key, strict=True)),
