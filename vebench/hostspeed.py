@@ -1,9 +1,10 @@
 """What the host is and how fast it computes, for the record of every run and timing.
 
 A wall time is a fact about the host that made it. The hosts of the committed store differ by
-about 3x on the same training program (two 2-core x86_64 machines: a Cartpole SwingUp Retrace
-interval took 140-210 s on one and about 570 s on an AMD EPYC of family 23, model 1), and the
-load average (`vebench.train.host_load`) cannot tell a slow host from a busy one. So each run
+3-5x on the same training program (two 2-core x86_64 machines at the same load of about 2: a
+log interval of Cartpole SwingUp Retrace H = 10 took 120-241 s on one and 595-657 s on an AMD
+EPYC of family 23, model 1), and the load average (`vebench.train.host_load`) cannot tell a
+slow host from a busy one. So each run
 records the CPU's model (`cpu_model`, in the run row as `host_cpu`) and, after every log
 interval, the speed of a fixed kernel on it (`matmul_gflops`, metric `host_gflops`): walls of
 runs whose hosts differ in it are not the methods' differences.
