@@ -338,11 +338,12 @@ def per_run(res: Results) -> pd.DataFrame:
     ]
     runs = res.runs.assign(training_s=training_seconds(res.runs))
     keys.append("training_s")
-    summary = summary.merge(runs[keys], on="run_id")
-    for metric in HOST_SUMMARIES:
-        mean = res.metrics[res.metrics.metric == metric].groupby("run_id").value.mean()
-        summary = summary.merge(mean.rename(metric), on="run_id", how="left")
-    return summary
+    host = res.metrics[res.metrics.metric.isin(HOST_SUMMARIES)]
+    means = host.groupby(["run_id", "metric"]).value.mean().unstack("metric")
+    means = means.reindex(columns=list(HOST_SUMMARIES))  # a metric no run recorded: NaN
+    return summary.merge(runs[keys], on="run_id").merge(
+        means, left_on="run_id", right_index=True, how="left"
+    )
 
 
 def target_variance_frame(metrics: pd.DataFrame, runs: pd.DataFrame) -> pd.DataFrame:

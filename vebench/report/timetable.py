@@ -27,7 +27,13 @@ import numpy as np
 import pandas as pd
 
 from vebench import timing
-from vebench.report.data import EXPANSION_SHORT, PROGRAM, in_paper_order, seeds_per_program
+from vebench.report.data import (
+    EXPANSION_SHORT,
+    HOST_SUMMARIES,
+    PROGRAM,
+    in_paper_order,
+    seeds_per_program,
+)
 from vebench.report.markdown import markdown_table
 
 # The paper's rows: its table reports SAC with oracle dynamics (and model-free Retrace).
@@ -87,7 +93,7 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
         if "training_s" in summary
         else summary.wall_s - summary.compile_s.fillna(0.0)
     )
-    for column in ("host_load", "host_cores", "host_gflops"):
+    for column in (*HOST_SUMMARIES, "host_cores"):
         if column not in s:
             s[column] = np.nan
     config = ["setting", "env", "agent", "expansion", "model", "particles", "horizon"]
