@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 PEER_VENV := .venv-brax-peer
 
-.PHONY: run test test-slurm lint test-fast bench bench-peer report clean
+.PHONY: run test test-long lint test-fast bench bench-peer report clean
 
 $(STAMP): pyproject.toml requirements.lock
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -26,21 +26,23 @@ report: $(STAMP)
 	$(BIN)/vebench report results/cpu --out reports/cpu --readme README.md
 
 # Test processes (pytest-xdist): each takes whole test files, so a module's compiled programs
-# are shared by its tests; 2 on CI's 2 cores (about 1-3 GB of memory each).
+# are shared by its tests; 2 on CI's 2 cores (about 1-3 GB of memory each). The 25 slowest
+# tests are listed at the end, so a CI log says where its time went.
 TEST_WORKERS ?= 2
-PYTEST := $(BIN)/python -m pytest -q -ra -n $(TEST_WORKERS) --dist loadfile
+PYTEST := $(BIN)/python -m pytest -q -ra -n $(TEST_WORKERS) --dist loadfile --durations=25
 
 # Lint and format checks (ruff, configured in pyproject.toml), then all tests, the slow learning
 # check and one real-Slurm test included (it starts a single-node Slurm here, as root, or is
-# skipped saying why); the real-Slurm tests of minutes are `make test-slurm`.
+# skipped saying why); the tests of minutes are `make test-long`.
 test: lint
-	$(PYTEST) -m "not cluster"
+	$(PYTEST) -m "not long"
 
-# The real-Slurm tests of minutes: a scancel mid-run, a job at its time limit (checkpoint,
-# requeue, resume) and the smoke suite through Slurm, each compared with a local run (about
-# 12 minutes on 2 cores; `.ci/run` calls it).
-test-slurm: $(STAMP)
-	$(BIN)/python -m pytest -q -ra -s -m cluster tests/test_slurm.py
+# The tests of minutes (`.ci/run` calls it; one process, so they share one Slurm cluster): a
+# real-Slurm scancel mid-run and a job at its time limit (checkpoint, requeue, resume), each
+# compared with a local run; the smoke suite end to end from an empty compilation cache (every
+# metric of every run, then its report) and through Slurm beside it, compared with it.
+test-long: $(STAMP)
+	$(BIN)/python -m pytest -q -ra -s --durations=10 -m long tests/test_slurm.py tests/test_smoke_suite.py
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
@@ -48,7 +50,7 @@ lint: $(STAMP)
 
 # Unit tests only (no learning check).
 test-fast: $(STAMP)
-	$(PYTEST) -m "not slow and not cluster"
+	$(PYTEST) -m "not slow and not long"
 
 $(PEER_VENV)/.installed: bench/requirements-brax-peer.txt
 	test -x $(PEER_VENV)/bin/python || $(PYTHON) -m venv $(PEER_VENV)

@@ -1,6 +1,7 @@
 """What test modules share: the test run's compilation cache; the tiny suite and one
 uninterrupted reference run of it (compiled once per session; the runner, store and Slurm tests
-compare their stores with it); the order in which `make test`'s processes take the test files."""
+compare their stores with it); one real single-node Slurm cluster per test process; the order
+in which `make test`'s processes take the test files."""
 
 import os
 import shutil
@@ -21,6 +22,18 @@ if _MADE_RUN_CACHE:
     os.environ[_RUN_CACHE_VAR] = tempfile.mkdtemp(prefix="vebench-test-jax-")
 os.environ["VEBENCH_JAX_CACHE"] = os.environ[_RUN_CACHE_VAR]
 
+# The tests' programs are small and run for seconds; compiling them is most of their time. So
+# they compile with most of XLA's optimizations off (JAX_DISABLE_MOST_OPTIMIZATIONS, read by JAX
+# at import and inherited by every subprocess and Slurm job of the run): on a 2-core AMD EPYC
+# (family 23, model 1) a point-mass critic expansion on the learned model compiled in 42 s
+# instead of 110 s and trained as fast. Numbers differ from an optimized build's in float
+# rounding only, and every comparison of two runs compares runs of one test run. The learning
+# check compiles optimized, as users' runs do (`optimized_compilation`): its InvertedPendulum
+# SAC trained 1.65 times slower unoptimized. `JAX_DISABLE_MOST_OPTIMIZATIONS=0 make test` runs
+# every test optimized.
+os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
+
+from slurm_cluster import SlurmCluster, unavailable_reason  # noqa: E402
 from tiny_suite import TINY_SUITE, vebench_run  # noqa: E402
 
 # The files of minutes, longest first (seconds on 2 quiet cores, one process, 2026-12-18:
@@ -65,3 +78,29 @@ def reference(tiny, tmp_path_factory):
     assert "summary: 4 complete, 0 diverged, 0 failed, 0 skipped" in done.stdout
     assert "[runs 2/4] group 2/2: sac-retrace H=2" in done.stderr and "ETA" in done.stderr
     return ref, cache
+
+
+@pytest.fixture(scope="session")
+def slurm(tmp_path_factory):
+    """A running cluster, started once per test process (the Slurm and smoke-suite tests share
+    it); SLURM_CONF set for the test process and its children (submitit calls sbatch, squeue and
+    sacct with this process's environment). Skips, saying why, where none can start."""
+    reason = unavailable_reason()
+    if reason is not None:
+        pytest.skip(f"no Slurm cluster here: {reason}")
+    with SlurmCluster(tmp_path_factory.mktemp("slurm")) as cluster:
+        print(f"\nslurm: cluster started in {cluster.start_seconds:.1f}s")
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setenv("SLURM_CONF", cluster.env["SLURM_CONF"])
+            yield cluster
+
+
+@pytest.fixture
+def optimized_compilation():
+    """XLA's full optimizations for the programs this test compiles (see above)."""
+    import jax
+
+    before = jax.config.values["jax_disable_most_optimizations"]
+    jax.config.update("jax_disable_most_optimizations", False)
+    yield
+    jax.config.update("jax_disable_most_optimizations", before)

@@ -57,8 +57,19 @@ def _oracle_vs_real(env, key):
     )
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
-@pytest.mark.parametrize("name", STUDY_ENVS)
+# One (environment, variant) per distinct simulator: every environment in the paper variant, and
+# the brax variant where its physics differ (Brax's cart-poles against the closed-form ones). A
+# locomotion environment's two variants are one Brax pipeline, restored from (q, qd) by the same
+# code; they differ in termination constants (PAPER_BRAX_KWARGS; test_paper_envs checks both
+# from observations) and in counting a step's frames (Brax's n_frames, or the wrapper's action
+# repeat, which the brax cart-poles exercise here). Compiling a locomotion pair's physics three
+# times over took one to two minutes per pair on a 2-core CPU.
+SIMULATORS = [(name, "paper") for name in STUDY_ENVS] + [
+    (name, "brax") for name in ("inverted_pendulum", "cartpole_swingup")
+]
+
+
+@pytest.mark.parametrize("name, variant", SIMULATORS)
 def test_oracle_restore_matches_real_step(name, variant):
     env = make_env(name, variant=variant)
     out = jax.jit(lambda k: _oracle_vs_real(env, k))(jax.random.PRNGKey(3))

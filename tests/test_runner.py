@@ -2,10 +2,8 @@
 SIGKILL and run again ends with exactly the results of an uninterrupted run; a partially done
 group is completed with the numbers of an uninterrupted run; resume trains nothing when all is
 done; a run that raises is recorded as failed, sets the exit status and is retried on resume.
+(The smoke suite end to end is in test_smoke_suite.py, `make test-long`.)"""
 
-`VEBENCH_SMOKE=1` also runs `vebench run smoke --scale smoke` end to end (minutes)."""
-
-import os
 import shutil
 import signal
 import subprocess
@@ -13,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from tiny_suite import VEBENCH, assert_same_results, vebench_run
+from tiny_suite import assert_same_results, vebench_run
 from typer.testing import CliRunner
 
 from vebench import results, runner
@@ -230,85 +228,3 @@ def test_a_run_that_raises_is_recorded_failed_and_retried(tiny, tmp_path, monkey
     summary = runner.run_scale(scale, tmp_path, lines.append)  # retried, fails again
     assert (summary.failed, summary.skipped) == (4, 0)
     assert len(results.load_runs(tmp_path)) == 4  # rewritten, not duplicated
-
-
-SMOKE_METRICS = {
-    "eval_return",
-    "critic_loss",
-    "actor_loss",
-    "alpha",
-    "entropy",
-    "critic_grad_mean",
-    "critic_grad_std",
-    "actor_grad_mean",
-    "actor_grad_std",
-    "model_error",
-    "diverged",
-    "time_train_s",
-    "time_eval_s",
-    "host_load",
-    "host_gflops",
-}
-
-
-@pytest.mark.skipif(os.environ.get("VEBENCH_SMOKE") != "1", reason="set VEBENCH_SMOKE=1 (minutes)")
-def test_smoke_suite_end_to_end(tmp_path):
-    """`vebench run smoke --scale smoke` with a cold cache: every run complete with every metric
-    at every log interval; then `vebench report` of it. (Its wall time, 6.7 to 7.9 minutes on a
-    shared 2-core CPU, is printed,
-    not asserted: speed claims belong to benchmarks.)"""
-    out = tmp_path / "out"
-    t0 = time.monotonic()
-    done = subprocess.run(
-        [
-            str(VEBENCH),
-            "run",
-            "smoke",
-            "--scale",
-            "smoke",
-            "--out",
-            str(out),
-            "--cache-dir",
-            str(tmp_path / "cache"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    wall = time.monotonic() - t0
-    print(f"smoke suite wall time: {wall:.0f}s")
-    assert done.returncode == 0, done.stderr[-3000:]
-    scale = suites.load("smoke").scale("smoke")
-    runs = results.load_runs(out).set_index("run_id")
-    metrics = results.load_metrics(out)
-    for g in scale.groups:
-        for rid in g.run_ids():
-            assert runs.loc[rid, "status"] == "complete", (g.label, rid)
-            m = metrics[metrics.run_id == rid]
-            counts = m.groupby("metric").size()
-            assert set(counts.index) >= SMOKE_METRICS, (g.label, SMOKE_METRICS - set(counts.index))
-            assert (counts[list(SMOKE_METRICS)] == g.spec.evals).all(), g.label
-            finite = m[m.metric.isin(["eval_return", "critic_loss", "actor_loss"])].value
-            assert finite.notna().all(), g.label
-            if g.spec.model == "learned":
-                assert m[m.metric == "model_error"].value.notna().all(), g.label
-            for h in g.spec.tv_horizons:  # the target analysis at every evaluation
-                for kind in ("wasserstein", "target_mean", "target_var"):
-                    values = m[m.metric == f"tv_{kind}_h{h}"].value
-                    assert len(values) == g.spec.evals and values.notna().all(), (g.label, h)
-    # ... and the report of it: every figure the smoke suite's runs can make.
-    report = subprocess.run(
-        [str(VEBENCH), "report", str(out), "--out", str(tmp_path / "report")],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert report.returncode == 0, report.stderr[-3000:]
-    assert f"report: {tmp_path / 'report' / 'index.html'}" in report.stdout
-    pngs = {p.stem for p in (tmp_path / "report").glob("*.png")}
-    assert {
-        "learning_curves_sac",
-        "learning_curves_ddpg",
-        "horizon_sac",
-        "target_variance",
-    } <= pngs, pngs

@@ -1,27 +1,30 @@
 """`vebench run --executor slurm` against a real single-node Slurm cluster (started here by
 `slurm_cluster.SlurmCluster`; skipped with one line where it cannot start: no root, no package
-registry). The quick test runs in `make test`; the ones marked `cluster` (minutes: a scancel, a
-real time limit, the smoke suite) run in `make test-slurm`, which `.ci/run` calls.
+registry). The quick test runs in `make test`; the ones marked `long` (minutes: a scancel and
+a real time limit) run in `make test-long`, which `.ci/run` calls; the smoke suite through Slurm
+is in test_smoke_suite.py.
 
 Every test compares the store the Slurm jobs wrote with a local run's, bit for bit (wall times
 aside), and reads `vebench status` during and after."""
 
 import json
+import os
+import re
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
-from slurm_cluster import SlurmCluster, unavailable_reason
 from tiny_suite import VEBENCH, assert_same_results, vebench_run
 from typer.testing import CliRunner
 
 from vebench import results
 from vebench.cli import app
 
-# One seed group of two seeds, 30 log intervals: about 1.5-3 minutes of training on 2 cores,
-# so a 2-minute time limit interrupts it and a scancel after its 5th interval finds it running.
+# One seed group of two seeds, 30 log intervals: about 1.5-3 minutes of training on the 2 cores
+# of 2026-12-18's host and about 7 on the AMD EPYC of 2026-12-22's, so a 2-minute time limit
+# interrupts it on either and a scancel after its 5th interval finds it running.
 LONG_SUITE = """
 description = "point mass, one group of two seeds, 30 intervals of 14000 steps"
 seeds = 2
@@ -42,18 +45,18 @@ expansion = "retrace"
 """
 
 
-@pytest.fixture(scope="module")
-def slurm(tmp_path_factory):
-    """A running cluster for this module; SLURM_CONF set for the test process and its
-    children (submitit calls sbatch, squeue and sacct with this process's environment)."""
-    reason = unavailable_reason()
-    if reason is not None:
-        pytest.skip(f"no Slurm cluster here: {reason}")
-    with SlurmCluster(tmp_path_factory.mktemp("slurm")) as cluster:
-        print(f"\nslurm: cluster started in {cluster.start_seconds:.1f}s")
-        with pytest.MonkeyPatch.context() as patch:
-            patch.setenv("SLURM_CONF", cluster.env["SLURM_CONF"])
-            yield cluster
+# LONG_SUITE's runs train for minutes from a few compiled programs, so they and the Slurm jobs
+# compared with them compile with XLA's full optimizations (conftest.py turns most off for the
+# tests, whose programs run for seconds): unoptimized, an interval took 30-36 s beside the
+# reference run on a 2-core AMD EPYC, against 14-15 s optimized.
+OPTIMIZED = {"JAX_DISABLE_MOST_OPTIMIZATIONS": "0"}
+
+
+@pytest.fixture
+def optimized(monkeypatch):
+    """This test's subprocesses (and the Slurm jobs they submit) compile optimized."""
+    for name, value in OPTIMIZED.items():
+        monkeypatch.setenv(name, value)
 
 
 def slurm_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
@@ -80,6 +83,12 @@ def sacct(job: str, *extra: str) -> list[str]:
 
 def job_records(out: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in (out / ".work").glob("*/slurm.json")]
+
+
+def saved_intervals(out: Path) -> list[int]:
+    """The interval counts the jobs' pre-emption handlers logged saving (`vebench.slurm`)."""
+    logs = "".join(p.read_text() for p in (out / ".slurm").glob("*/*_log.out"))
+    return [int(n) for n in re.findall(r"signal: saved a checkpoint after (\d+) intervals", logs)]
 
 
 def wait_for(condition, what: str, timeout_s: float = 600, poll_s: float = 0.5):
@@ -120,7 +129,11 @@ def long_reference(tmp_path_factory):
     suite, ref, cache = root / "long.toml", root / "ref", root / "cache"
     suite.write_text(LONG_SUITE)
     proc = subprocess.Popen(
-        vebench_run(suite, ref, cache), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        vebench_run(suite, ref, cache),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, **OPTIMIZED},
     )
 
     class Reference:
@@ -135,9 +148,9 @@ def long_reference(tmp_path_factory):
     return Reference()
 
 
-@pytest.mark.cluster
+@pytest.mark.long
 def test_scancel_mid_run_then_the_same_command_completes_without_duplicates(
-    slurm, long_reference, tmp_path
+    slurm, long_reference, optimized, tmp_path
 ):
     suite, cache, out = long_reference.suite, long_reference.cache, tmp_path / "out"
     sub = subprocess.run(
@@ -187,13 +200,17 @@ def test_scancel_mid_run_then_the_same_command_completes_without_duplicates(
     assert "2 runs: 2 complete, 0 diverged, 0 running, 0 queued, 0 failed, 0 missing" in after
 
 
-@pytest.mark.cluster
+@pytest.mark.long
 def test_a_job_at_its_time_limit_checkpoints_is_requeued_and_resumes(
-    slurm, long_reference, tmp_path
+    slurm, long_reference, optimized, tmp_path
 ):
     """--time-limit 2 --signal-delay 30: Slurm sends SIGUSR2 60-90 s into the job, which saves
-    its state at once (no periodic checkpoints: --checkpoint-every 0) and is requeued; the
-    requeued job resumes and finishes; the runs equal the uninterrupted local run's."""
+    its state at once (no periodic checkpoints: --checkpoint-every 0) and is requeued; once an
+    attempt has saved at least one interval, the test raises the job's time limit (`scontrol
+    update`), so the requeued job resumes from it and finishes in one more attempt however slow
+    the host (on a host 3-5 times slower than 2026-12-18's, the 2-minute limit requeued it 13
+    times, and a loaded one saved 0 intervals in its first minute); the runs equal the
+    uninterrupted local run's."""
     suite, cache, out = long_reference.suite, long_reference.cache, tmp_path / "out"
     cmd = slurm_run(
         suite, out, cache, "--time-limit", "2", "--signal-delay", "30", "--checkpoint-every", "0"
@@ -201,54 +218,31 @@ def test_a_job_at_its_time_limit_checkpoints_is_requeued_and_resumes(
     proc = subprocess.Popen(
         [*cmd, "--wait"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
-    seen = set()
+    seen, job, raised = set(), None, False
     while proc.poll() is None:
         shown = status(out) if (out / ".work").exists() else ""
         seen |= {s for s in ("running", "queued") if f"  {s}: " in shown}
+        if job is None and (records := job_records(out)):
+            (job,) = [r["job_id"] for r in records]
+        if job is not None and not raised and max(saved_intervals(out), default=0) >= 1:
+            subprocess.run(
+                ["scontrol", "update", f"JobId={job}", "TimeLimit=30"], check=True, timeout=60
+            )
+            raised = True
         time.sleep(2)
     stdout, stderr = proc.communicate()
     print(stderr + stdout)
     assert proc.returncode == 0, stderr[-3000:]
-    job = stderr.split("(job array ")[1].split(")")[0]  # one job: no array task id
-    assert "running" in seen
+    assert job == stderr.split("(job array ")[1].split(")")[0]  # one job: no array task id
+    assert "running" in seen and raised
     # Every attempt of the job (sacct records the last ones a few seconds after squeue).
     requeued = wait_for(lambda: [h for h in sacct(job, "-D") if "REQUEUED" in h], "sacct", 120)
     print(f"job {job}: requeued {len(requeued)} times")
-    log = "".join(p.read_text() for p in (out / ".slurm").glob("*/*_log.out"))
-    assert "signal: saved a checkpoint after" in log
+    print(f"intervals saved at each signal: {saved_intervals(out)}")
     runs = results.load_runs(out)
     assert (runs.resumed_from_interval > 0).all()
     assert_same_results(out, long_reference.result())
     assert "2 complete" in status(out)
-
-
-@pytest.mark.cluster
-def test_the_smoke_suite_through_slurm_gives_the_rows_of_a_local_run(slurm, tmp_path):
-    """`vebench run smoke --executor slurm` and a local run of it, at the same time with one
-    compilation cache: the same (run, step, metric) rows with the same values."""
-    cache, local, remote = tmp_path / "cache", tmp_path / "local", tmp_path / "slurm"
-    local_run = subprocess.Popen(
-        [str(VEBENCH), "run", "smoke", "--scale", "smoke", "--out", str(local)]
-        + ["--cache-dir", str(cache), "--jobs", "1"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    done = subprocess.run(
-        [str(VEBENCH), "run", "smoke", "--scale", "smoke", "--out", str(remote)]
-        + ["--cache-dir", str(cache), "--executor", "slurm", "--max-jobs-in-flight", "1", "--wait"],
-        capture_output=True,
-        text=True,
-        timeout=1800,
-    )
-    print(done.stderr + done.stdout)
-    assert done.returncode == 0, done.stderr[-3000:]
-    _, err = local_run.communicate(timeout=1800)
-    assert local_run.returncode == 0, err[-3000:]
-    assert_same_results(remote, local)
-    shown = status(remote)
-    print(shown)
-    assert "suite smoke, scale smoke: 14 runs: 14 complete" in shown
 
 
 def test_the_slurm_executor_refuses_bad_options_and_a_missing_submitit(tmp_path, monkeypatch):

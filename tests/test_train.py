@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiny_suite import INTERVAL_METRICS
 
 from vebench import results
 from vebench.experiment import train_and_record
@@ -34,24 +35,7 @@ def sac_trainer():
 
 def test_metrics_shapes_and_budget(sac_trainer):
     res = sac_trainer.train([0, 1])
-    for name in (
-        "eval_return",
-        "critic_loss",
-        "actor_loss",
-        "alpha",
-        "entropy",
-        "critic_grad_mean",
-        "critic_grad_std",
-        "actor_grad_mean",
-        "actor_grad_std",
-        "model_error",
-        "model_error_h",
-        "diverged",
-        "time_train_s",
-        "time_eval_s",
-        "host_load",
-        "host_gflops",
-    ):
+    for name in sorted(INTERVAL_METRICS | {"model_error_h"}):
         assert res.metrics[name].shape == (2, 2), name
     steps = res.metrics["env_steps"]
     assert steps[-1, 0] == 600  # the budget, exactly

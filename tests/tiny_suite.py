@@ -11,6 +11,27 @@ from vebench.train import is_host_measurement
 
 VEBENCH = Path(sys.executable).parent / "vebench"
 
+# The metrics every run records at every log interval (vebench.train), whatever its method.
+INTERVAL_METRICS = frozenset(
+    {
+        "eval_return",
+        "critic_loss",
+        "actor_loss",
+        "alpha",
+        "entropy",
+        "critic_grad_mean",
+        "critic_grad_std",
+        "actor_grad_mean",
+        "actor_grad_std",
+        "model_error",
+        "diverged",
+        "time_train_s",
+        "time_eval_s",
+        "host_load",
+        "host_gflops",
+    }
+)
+
 TINY_SUITE = """
 description = "point mass, two seed groups of two seeds"
 seeds = 2
