@@ -29,12 +29,12 @@ os.environ["VEBENCH_JAX_CACHE"] = os.environ[_RUN_CACHE_VAR]
 # instead of 110 s and trained as fast. Numbers differ from an optimized build's in float
 # rounding only, and every comparison of two runs compares runs of one test run. The learning
 # check compiles optimized, as users' runs do (`optimized_compilation`): its InvertedPendulum
-# SAC trained 1.65 times slower unoptimized. `JAX_DISABLE_MOST_OPTIMIZATIONS=0 make test` runs
-# every test optimized.
+# SAC trained 1.65 times slower unoptimized; so do the long Slurm tests' runs. Set here, before
+# anything imports JAX; `JAX_DISABLE_MOST_OPTIMIZATIONS=0 make test` runs every test optimized.
 os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 from slurm_cluster import SlurmCluster, unavailable_reason  # noqa: E402
-from tiny_suite import TINY_SUITE, vebench_run  # noqa: E402
+from tiny_suite import OPTIMIZED_ENV, TINY_SUITE, vebench_run  # noqa: E402
 
 # The files of minutes, longest first (seconds on 2 quiet cores, one process, 2026-12-18:
 # environments 371, the learning check 199, training 198, runner 111, paper environments 102).
@@ -96,10 +96,13 @@ def slurm(tmp_path_factory):
 
 
 @pytest.fixture
-def optimized_compilation():
-    """XLA's full optimizations for the programs this test compiles (see above)."""
+def optimized_compilation(monkeypatch):
+    """XLA's full optimizations for the programs this test compiles, in this process and in
+    the subprocesses and Slurm jobs it starts (see above)."""
     import jax
 
+    for name, value in OPTIMIZED_ENV.items():
+        monkeypatch.setenv(name, value)
     before = jax.config.values["jax_disable_most_optimizations"]
     jax.config.update("jax_disable_most_optimizations", False)
     yield

@@ -8,7 +8,6 @@ Every test compares the store the Slurm jobs wrote with a local run's, bit for b
 aside), and reads `vebench status` during and after."""
 
 import json
-import os
 import re
 import subprocess
 import sys
@@ -16,7 +15,13 @@ import time
 from pathlib import Path
 
 import pytest
-from tiny_suite import VEBENCH, assert_same_results, vebench_run
+from tiny_suite import (
+    OPTIMIZED_ENV,
+    BackgroundRun,
+    assert_same_results,
+    status,
+    vebench_run,
+)
 from typer.testing import CliRunner
 
 from vebench import results
@@ -46,29 +51,13 @@ expansion = "retrace"
 
 
 # LONG_SUITE's runs train for minutes from a few compiled programs, so they and the Slurm jobs
-# compared with them compile with XLA's full optimizations (conftest.py turns most off for the
-# tests, whose programs run for seconds): unoptimized, an interval took 30-36 s beside the
-# reference run on a 2-core AMD EPYC, against 14-15 s optimized.
-OPTIMIZED = {"JAX_DISABLE_MOST_OPTIMIZATIONS": "0"}
-
-
-@pytest.fixture
-def optimized(monkeypatch):
-    """This test's subprocesses (and the Slurm jobs they submit) compile optimized."""
-    for name, value in OPTIMIZED.items():
-        monkeypatch.setenv(name, value)
+# compared with them compile with XLA's full optimizations (OPTIMIZED_ENV, `optimized_compilation`):
+# unoptimized, an interval took 30-36 s beside the reference run on a 2-core AMD EPYC, against
+# 14-15 s optimized.
 
 
 def slurm_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
     return vebench_run(suite, out, cache, "--executor", "slurm", *extra)
-
-
-def status(out: Path) -> str:
-    done = subprocess.run(
-        [str(VEBENCH), "status", str(out)], capture_output=True, text=True, timeout=120
-    )
-    assert done.returncode == 0, done.stderr
-    return done.stdout
 
 
 def sacct(job: str, *extra: str) -> list[str]:
@@ -123,34 +112,19 @@ def test_slurm_jobs_write_the_runs_of_a_local_run_and_a_rerun_submits_nothing(
 
 @pytest.fixture(scope="module")
 def long_reference(tmp_path_factory):
-    """(suite, store, cache) of an uninterrupted local run of LONG_SUITE, started when first
-    asked for and awaited when `.result()` is called (it trains while the Slurm jobs do)."""
+    """An uninterrupted local run of LONG_SUITE (`.suite`, `.cache`), started when first asked
+    for and awaited when `.result()` is called (it trains while the Slurm jobs do)."""
     root = tmp_path_factory.mktemp("long")
     suite, ref, cache = root / "long.toml", root / "ref", root / "cache"
     suite.write_text(LONG_SUITE)
-    proc = subprocess.Popen(
-        vebench_run(suite, ref, cache),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, **OPTIMIZED},
-    )
-
-    class Reference:
-        def __init__(self):
-            self.suite, self.cache = suite, cache
-
-        def result(self) -> Path:
-            out, err = proc.communicate(timeout=1200)
-            assert proc.returncode == 0, err[-3000:]
-            return ref
-
-    return Reference()
+    run = BackgroundRun(vebench_run(suite, ref, cache), ref, cache, 1200, OPTIMIZED_ENV, suite)
+    yield run
+    run.stop()
 
 
 @pytest.mark.long
 def test_scancel_mid_run_then_the_same_command_completes_without_duplicates(
-    slurm, long_reference, optimized, tmp_path
+    slurm, long_reference, optimized_compilation, tmp_path
 ):
     suite, cache, out = long_reference.suite, long_reference.cache, tmp_path / "out"
     sub = subprocess.run(
@@ -202,7 +176,7 @@ def test_scancel_mid_run_then_the_same_command_completes_without_duplicates(
 
 @pytest.mark.long
 def test_a_job_at_its_time_limit_checkpoints_is_requeued_and_resumes(
-    slurm, long_reference, optimized, tmp_path
+    slurm, long_reference, optimized_compilation, tmp_path
 ):
     """--time-limit 2 --signal-delay 30: Slurm sends SIGUSR2 60-90 s into the job, which saves
     its state at once (no periodic checkpoints: --checkpoint-every 0) and is requeued; once an
@@ -224,7 +198,7 @@ def test_a_job_at_its_time_limit_checkpoints_is_requeued_and_resumes(
         seen |= {s for s in ("running", "queued") if f"  {s}: " in shown}
         if job is None and (records := job_records(out)):
             (job,) = [r["job_id"] for r in records]
-        if job is not None and not raised and max(saved_intervals(out), default=0) >= 1:
+        if job is not None and not raised and any(n >= 1 for n in saved_intervals(out)):
             subprocess.run(
                 ["scontrol", "update", f"JobId={job}", "TimeLimit=30"], check=True, timeout=60
             )

@@ -8,56 +8,40 @@ The Slurm test comes first so that both runs train at the same time: on 2 cores 
 takes one group at a time and the Slurm jobs (one in flight) the other core."""
 
 import subprocess
-import time
-from pathlib import Path
 
 import pytest
 from slurm_cluster import unavailable_reason
-from tiny_suite import INTERVAL_METRICS, VEBENCH, assert_same_results
+from tiny_suite import (
+    INTERVAL_METRICS,
+    VEBENCH,
+    BackgroundRun,
+    assert_same_results,
+    status,
+    vebench_run,
+)
 
 from vebench import results
 from vebench import suite as suites
 
 pytestmark = pytest.mark.long
 
-# Minutes on 2 cores: the local run took 6.7-7.9 minutes on the host of 2026-12-18 and is about
-# 2.5 times slower on the AMD EPYC (family 23, model 1) of CI in 2026-12.
+# Minutes on 2 cores: the local run took 6.7-7.9 minutes optimized on the host of 2026-12-18 and
+# 318 s unoptimized beside the Slurm run on the AMD EPYC (family 23, model 1) of 2026-12-22.
 SMOKE_TIMEOUT_S = 2700
 
 
 @pytest.fixture(scope="module")
 def local_smoke(tmp_path_factory):
-    """The local run of the smoke suite, started when first asked for; `.result()` waits for it
-    (asserting it succeeded) and returns its store. One group at a time when a Slurm cluster can
-    run beside it (`--jobs 1`), else the default number of parallel groups."""
+    """The local run of the smoke suite (`.store`, `.cache`), started when first asked for;
+    `.result()` waits for it. One group at a time when a Slurm cluster can run beside it
+    (`--jobs 1`), else the default number of parallel groups."""
     root = tmp_path_factory.mktemp("smoke")
     store, cache = root / "local", root / "cache"
     jobs = ["--jobs", "1"] if unavailable_reason() is None else []
-    started = time.monotonic()
-    proc = subprocess.Popen(
-        [str(VEBENCH), "run", "smoke", "--scale", "smoke", "--out", str(store)]
-        + ["--cache-dir", str(cache), *jobs],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-
-    class LocalSmoke:
-        def __init__(self):
-            self.store, self.cache = store, cache
-
-        def result(self) -> Path:
-            if proc.returncode is None:
-                _, err = proc.communicate(timeout=SMOKE_TIMEOUT_S)
-                print(f"\nlocal smoke suite: {time.monotonic() - started:.0f}s wall")
-                assert proc.returncode == 0, err[-3000:]
-            assert proc.returncode == 0
-            return store
-
-    yield LocalSmoke()
-    if proc.poll() is None:  # a test failed before waiting for it
-        proc.kill()
-        proc.wait()
+    command = [str(VEBENCH), "run", "smoke", "--scale", "smoke", "--out", str(store)]
+    run = BackgroundRun(command + ["--cache-dir", str(cache), *jobs], store, cache, SMOKE_TIMEOUT_S)
+    yield run
+    run.stop()  # a test failed before waiting for it
 
 
 def test_the_smoke_suite_through_slurm_gives_the_rows_of_a_local_run(slurm, local_smoke, tmp_path):
@@ -65,9 +49,10 @@ def test_the_smoke_suite_through_slurm_gives_the_rows_of_a_local_run(slurm, loca
     its compilation cache: the same (run, step, metric) rows with the same values."""
     remote = tmp_path / "slurm"
     done = subprocess.run(
-        [str(VEBENCH), "run", "smoke", "--scale", "smoke", "--out", str(remote)]
-        + ["--cache-dir", str(local_smoke.cache), "--executor", "slurm"]
-        + ["--max-jobs-in-flight", "1", "--wait"],
+        vebench_run(
+            "smoke", remote, local_smoke.cache, "--executor", "slurm", "--max-jobs-in-flight", "1"
+        )
+        + ["--wait"],
         capture_output=True,
         text=True,
         timeout=SMOKE_TIMEOUT_S,
@@ -75,12 +60,9 @@ def test_the_smoke_suite_through_slurm_gives_the_rows_of_a_local_run(slurm, loca
     print(done.stderr + done.stdout)
     assert done.returncode == 0, done.stderr[-3000:]
     assert_same_results(remote, local_smoke.result())
-    shown = subprocess.run(
-        [str(VEBENCH), "status", str(remote)], capture_output=True, text=True, timeout=120
-    )
-    print(shown.stdout)
-    assert shown.returncode == 0, shown.stderr
-    assert "suite smoke, scale smoke: 14 runs: 14 complete" in shown.stdout
+    shown = status(remote)
+    print(shown)
+    assert "suite smoke, scale smoke: 14 runs: 14 complete" in shown
 
 
 def test_the_smoke_suite_records_every_metric_of_every_run_and_reports_them(local_smoke, tmp_path):

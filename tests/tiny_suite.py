@@ -1,7 +1,11 @@
 """The tiny point-mass suite the runner, store and Slurm tests share: two seed groups of two
-seeds (SAC H=0 and Retrace H=2), seconds per group; how to run it; how to compare two stores."""
+seeds (SAC H=0 and Retrace H=2), seconds per group; how to run it, in the foreground or beside
+a test; how to read a store's status; how to compare two stores."""
 
+import os
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -10,6 +14,10 @@ from vebench import results
 from vebench.train import is_host_measurement
 
 VEBENCH = Path(sys.executable).parent / "vebench"
+
+# The environment of a subprocess that compiles with XLA's full optimizations (conftest.py turns
+# most of them off for the tests).
+OPTIMIZED_ENV = {"JAX_DISABLE_MOST_OPTIMIZATIONS": "0"}
 
 # The metrics every run records at every log interval (vebench.train), whatever its method.
 INTERVAL_METRICS = frozenset(
@@ -68,6 +76,47 @@ def vebench_run(suite: Path, out: Path, cache: Path, *extra: str) -> list[str]:
         str(cache),
         *extra,
     ]
+
+
+class BackgroundRun:
+    """A `vebench run` (`command`, writing `store` and compiling into `cache`) started at once in
+    a subprocess, to train while a test does something else; `result()` waits for it, asserts
+    it succeeded, prints its wall time and returns `store`; `stop()` kills it if it still runs."""
+
+    def __init__(
+        self, command: list[str], store: Path, cache: Path, timeout_s: float, env=None, suite=None
+    ):
+        self.store, self.cache, self.suite, self.timeout_s = store, cache, suite, timeout_s
+        self._started = time.monotonic()
+        self._proc = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=None if env is None else {**os.environ, **env},
+        )
+        self._stderr = ""
+
+    def result(self) -> Path:
+        if self._proc.returncode is None:
+            _, self._stderr = self._proc.communicate(timeout=self.timeout_s)
+            print(f"\n{self.store.name}: {time.monotonic() - self._started:.0f}s wall")
+        assert self._proc.returncode == 0, self._stderr[-3000:]
+        return self.store
+
+    def stop(self) -> None:
+        if self._proc.poll() is None:
+            self._proc.kill()
+            self._proc.wait()
+
+
+def status(out: Path) -> str:
+    """What `vebench status` prints of the store `out` (asserting it exits 0)."""
+    done = subprocess.run(
+        [str(VEBENCH), "status", str(out)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout
 
 
 def assert_same_results(a: Path, b: Path) -> None:
