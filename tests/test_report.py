@@ -789,6 +789,24 @@ def test_time_table_says_how_loaded_and_how_fast_the_host_was(tmp_path):
     assert "host speed" in timetable.markdown(table, compare_paper=False)
 
 
+def test_time_table_ranges_print_one_number_where_both_ends_print_the_same():
+    row = dict(setting="inverted_pendulum", method="SAC-Retrace", seeds_per_program=3)
+    row.update(seconds=60.0, ratio_h0=1.0, device="cpu:cpu", host_cores=2)
+    table = pd.DataFrame(
+        [
+            {**row, "horizon": 0, "host_load": 5.41, "host_gflops": 39.6},
+            {**row, "horizon": 5, "host_load": 5.44, "host_gflops": 40.4},
+            {**row, "horizon": 10, "method": "SAC-CE (oracle)", "host_load": 5.44},
+            {**row, "horizon": 0, "method": "SAC-CE (oracle)", "host_load": 5.46},
+        ]
+    )
+    wide = timetable.wide(table, compare_paper=False).set_index("method")
+    assert wide.loc["SAC-Retrace", "host load"] == "5.4 of 2 cores"
+    assert wide.loc["SAC-Retrace", "host speed"] == "40 GFLOP/s"
+    assert wide.loc["SAC-CE (oracle)", "host load"] == "5.4-5.5 of 2 cores"
+    assert wide.loc["SAC-CE (oracle)", "host speed"] == ""
+
+
 def test_report_cli_and_time_table_cli(worlds, tmp_path):
     out = tmp_path / "rep"
     result = CliRunner().invoke(app, ["report", str(worlds["root"] / "holds"), "--out", str(out)])

@@ -303,24 +303,29 @@ TIMED_NOTE = (
 PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
 
 
+def _value_range(values: pd.Series, decimals: int) -> str:
+    """'LO-HI' of the values at `decimals` decimals, one number where both print the same
+    (so 5.41 and 5.44 read '5.4', not '5.4-5.4'); '' without a value."""
+    values = values.dropna()
+    if values.empty:
+        return ""
+    lo, hi = (f"{v:.{decimals}f}" for v in (values.min(), values.max()))
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
 def _load_range(cells: pd.DataFrame) -> str:
     """'1.9-4.2 of 2 cores' over the cells with a recorded load; '' without one."""
-    loads, cores = cells.host_load.dropna(), cells.host_cores.dropna()
-    if loads.empty:
+    text, cores = _value_range(cells.host_load, 1), cells.host_cores.dropna()
+    if not text:
         return ""
-    lo, hi = loads.min(), loads.max()
-    text = f"{lo:.1f}" if lo == hi else f"{lo:.1f}-{hi:.1f}"
     return text + (f" of {int(cores.max())} cores" if not cores.empty else "")
 
 
 def _speed_range(cells: pd.DataFrame) -> str:
     """'38-41 GFLOP/s' over the cells with a recorded host speed (`vebench.hostspeed`); ''
     without one."""
-    speeds = cells.host_gflops.dropna() if "host_gflops" in cells else pd.Series(dtype=float)
-    if speeds.empty:
-        return ""
-    lo, hi = speeds.min(), speeds.max()
-    return (f"{lo:.0f}" if round(lo) == round(hi) else f"{lo:.0f}-{hi:.0f}") + " GFLOP/s"
+    text = _value_range(cells.host_gflops, 0) if "host_gflops" in cells else ""
+    return text + " GFLOP/s" if text else ""
 
 
 def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
