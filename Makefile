@@ -58,7 +58,8 @@ $(PEER_VENV)/.installed: bench/requirements-brax-peer.txt
 	touch $@
 
 # Throughput benchmark (prints its tables; about 30 minutes on 2 CPU cores): brax's own SAC
-# trainer beside it, start-up cold and warm, --jobs 1 vs 2, the InvertedPendulum column's
+# trainer beside it, start-up cold and warm, --jobs 2 against one group at a time and against
+# two unplaced processes (bench/jobs.py), the InvertedPendulum column's
 # measured and extrapolated time when a cpu-scale store is at results/cpu, and the cost of
 # recording a group in a growing store (append vs rebuild, bench/store.py), and how well
 # `vebench time` predicts a training run under the same load (bench/timing_accuracy.py).
@@ -66,7 +67,8 @@ BENCH_STORE := $(if $(wildcard results/cpu/runs.csv),--store results/cpu)
 bench: $(STAMP) $(PEER_VENV)/.installed
 	mkdir -p bench/results
 	$(PEER_VENV)/bin/python bench/brax_peer.py --seeds 0,1,2 --steps 10000 --json bench/results/brax_peer.json
-	$(BIN)/python bench/throughput.py --peer bench/results/brax_peer.json --startup --jobs-scaling $(BENCH_STORE)
+	$(BIN)/python bench/throughput.py --peer bench/results/brax_peer.json --startup $(BENCH_STORE)
+	$(BIN)/python bench/jobs.py
 	$(BIN)/python bench/store.py
 	$(BIN)/python bench/timing_accuracy.py
 

@@ -15,8 +15,6 @@ machine it runs on, after compilation and one warm-up call (compile time is repo
 - the H=5 / H=0 update-time ratios beside the paper's A100 ratios (its computation-time table);
 - start-up (`--startup`): seconds from the command's start to the first update of a SAC H=0 run
   with a cold and a warm compilation cache, and the smoke suite's wall time cold and warm;
-- seed groups at once (`--jobs-scaling`): the wall time of `vebench run` on two SAC H=0 groups
-  with --jobs 1 and --jobs 2;
 - with --store DIR (a cpu-scale diminishing-horizon store): the InvertedPendulum column's
   measured group times and, for the groups not yet run, an extrapolation, labelled as such.
 """
@@ -213,35 +211,6 @@ def startup() -> dict:
     }
 
 
-JOBS_SUITE = """
-description = "two SAC H=0 seed groups on InvertedPendulum (bench of --jobs)"
-seeds = 3
-[fixed]
-env = "inverted_pendulum"
-steps = 4000
-evals = 2
-[grid]
-discount = [0.9, 0.95]
-[[methods]]
-expansion = "none"
-[scales.smoke]
-"""
-
-
-def jobs_scaling() -> dict:
-    """Wall time of `vebench run` on two seed groups, one at a time and two at once (warm
-    compilation cache: the first run fills it)."""
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        suite = tmp / "jobs.toml"
-        suite.write_text(JOBS_SUITE)
-        base = [VEBENCH, "run", str(suite), "--scale", "smoke", "--cache-dir", str(tmp / "c")]
-        timed_command(base + ["--out", str(tmp / "warmup"), "--jobs", "1"])
-        one = timed_command(base + ["--out", str(tmp / "one"), "--jobs", "1"])
-        two = timed_command(base + ["--out", str(tmp / "two"), "--jobs", "2"])
-    return {"jobs1_s": one, "jobs2_s": two, "speedup": one / two}
-
-
 METHOD_LABEL = {("none", "none"): "SAC", **ROW_LABEL}  # the report's row names
 HORIZONS = (1, 3, 5, 10, 20, 30)
 
@@ -303,7 +272,6 @@ def main() -> None:
     parser.add_argument("--peer", type=Path, help="JSON written by bench/brax_peer.py")
     parser.add_argument("--out", type=Path, default=Path("bench/results/throughput.json"))
     parser.add_argument("--startup", action="store_true", help="time start-up (minutes)")
-    parser.add_argument("--jobs-scaling", action="store_true", help="time --jobs 1 vs 2")
     parser.add_argument("--store", type=Path, help="a cpu-scale diminishing-horizon store")
     args = parser.parse_args()
     device = jax.devices()[0]
@@ -387,12 +355,6 @@ def main() -> None:
             f"cold cache, {start['first_update_warm_s']:.1f}s warm (target <= 15s); smoke suite "
             f"{start['smoke_cold_s']:.0f}s cold (target <= 180s), {start['smoke_warm_s']:.0f}s "
             "warm (target <= 60s)"
-        )
-    if args.jobs_scaling:
-        summary["jobs"] = j = jobs_scaling()
-        print(
-            f"\ntwo SAC H=0 seed groups: --jobs 1 {j['jobs1_s']:.0f}s, --jobs 2 "
-            f"{j['jobs2_s']:.0f}s: {j['speedup']:.2f}x"
         )
     if args.store:
         rates = {r["config"]: r["updates_per_s"] for r in rows if r["env"] == "inverted_pendulum"}

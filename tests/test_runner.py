@@ -14,7 +14,7 @@ import pytest
 from tiny_suite import assert_same_results, vebench_run
 from typer.testing import CliRunner
 
-from vebench import results, runner
+from vebench import placement, results, runner
 from vebench import suite as suites
 from vebench.cli import app
 
@@ -159,6 +159,17 @@ def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, r
     assert "2 groups at once" in done.stderr and "[group 2] interval 2/2" in done.stderr
     assert not list((two / ".work").glob("*"))
     assert_same_results(two, one)
+    # Placement (vebench.placement): on a host of 2 cores or more, each worker had a core
+    # slice of its own, and a worker of one core ran XLA's Eigen on its calling thread.
+    slices = placement.core_slices(2, placement.schedulable_cores())
+    rows = results.load_runs(two)
+    if slices:
+        assert "(one slice each)" in done.stderr
+        assert sorted(rows.process_cores) == sorted(len(p) for p in slices for _ in range(2))
+        one_core = rows.process_cores == 1
+        assert rows.xla_flags[one_core].str.contains(placement.ONE_THREAD_FLAG).all()
+    else:
+        assert "sharing 1 core" in done.stderr and (rows.process_cores == 1).all()
 
     # SIGKILL the runner while its workers train: the workers die with it (no orphan writes
     # into staging), and the same command completes the store with the same numbers.

@@ -66,8 +66,13 @@ def process_age_s() -> float:
         return time.perf_counter() - _LOADED
 
 
-def enable_compilation_cache(cache_dir: Path | None) -> None:
-    """Turn on JAX's persistent compilation cache (compiling a run takes tens of seconds on CPU)."""
+def prepare_jax(cache_dir: Path | None) -> None:
+    """What every process that trains does before JAX starts: XLA's threads for the cores it
+    may use (`vebench.placement`), then JAX's persistent compilation cache in `cache_dir`
+    (compiling a run takes tens of seconds on CPU; None: no cache)."""
+    from vebench import placement
+
+    placement.use_one_thread_on_one_core()
     if cache_dir is None:
         return
     import jax
@@ -132,7 +137,7 @@ def train_cli(
     from vebench import results
 
     check_output(out, "--out", results.estimated_bytes(spec, len(seed_list)))
-    enable_compilation_cache(cache_dir)
+    prepare_jax(cache_dir)
     from vebench.experiment import train_and_record
 
     def progress(i: int, row: dict) -> None:
@@ -325,7 +330,7 @@ def run_cli(
     if executor == "slurm":
         _submit(chosen, out, source, locals())
         return
-    enable_compilation_cache(cache_dir)
+    prepare_jax(cache_dir)
     echo = lambda line: typer.echo(line, err=True)  # noqa: E731
     jobs = runner.default_jobs(plans) if jobs is None else jobs
     kept = "the runs written so far are kept; run the same command again to resume"
@@ -603,7 +608,7 @@ def time_cli(
 
     from vebench import results, timing
 
-    enable_compilation_cache(cache_dir)
+    prepare_jax(cache_dir)
     stamp = datetime.datetime.now(datetime.UTC)
     path = timing.timings_path(
         out, loaded.name, scale, stamp.strftime("%Y%m%dT%H%M%SZ"), os.getpid()

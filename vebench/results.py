@@ -29,7 +29,7 @@ from typing import Any
 
 import pandas as pd
 
-from vebench import hostspeed
+from vebench import hostspeed, placement
 from vebench.outputs import WriteError
 
 RUN_COLUMNS_FIRST = (
@@ -98,7 +98,8 @@ def source_commit() -> str:
 
 
 def provenance() -> dict[str, Any]:
-    """Git commit (`source_commit`), package versions, device."""
+    """Git commit (`source_commit`), package versions, device, host, and the cores and XLA
+    flags the process trained with (`vebench.placement.record`)."""
     import jax
 
     commit = source_commit()
@@ -115,6 +116,7 @@ def provenance() -> dict[str, Any]:
         "device": f"{device.platform}:{getattr(device, 'device_kind', device.platform)}",
         "host_cpu": hostspeed.cpu_model(),
         "host_cores": os.cpu_count() or 0,
+        **placement.record(),
     }
 
 

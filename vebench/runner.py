@@ -14,8 +14,10 @@ Any number of runners (and Slurm jobs) can share DIR: each group is claimed by t
 that trains it, and a runner that finds a group claimed skips it as running elsewhere.
 
 With `jobs` > 1 the runner trains that many seed groups at once, each in its own worker process
-(spawned: a fresh JAX per worker, the same XLA settings, so the same numbers as one at a time).
-The default is what the machine holds (`default_jobs`).
+(spawned: a fresh JAX per worker), pinned to a slice of the cores of its own where there are at
+least as many cores as jobs; a worker with one core runs XLA's Eigen operations on its calling
+thread (`vebench.placement`: measured 1.3x the throughput of unpinned workers; the same numbers
+as one at a time). The default is what the machine holds (`default_jobs`).
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from collections.abc import Callable
 from concurrent import futures
 from pathlib import Path
 
-from vebench import results
+from vebench import placement, results
 from vebench.group import CHECKPOINT_EVERY, DONE, Outcome, train_group
 from vebench.suite import Scale, SeedGroup, format_seeds
 
@@ -134,12 +136,16 @@ def _interval_line(spec, k: int, row: dict) -> str:
 _PROGRESS = None  # in a worker: the queue its progress lines go to (set by `_start_worker`)
 
 
-def _start_worker(progress) -> None:
-    """Worker initialiser: keep the runner's progress queue; on Linux, have the kernel kill
-    this worker when the runner dies (even by SIGKILL): a killed command stops all its work
-    (its claims end with it; the next run resumes its groups from their checkpoints)."""
+def _start_worker(progress, cores) -> None:
+    """Worker initialiser: keep the runner's progress queue; take a slice of the cores from
+    `cores` (a queue of `placement.core_slices`, or None: all cores) and pin this worker to it
+    before JAX starts; on Linux, have the kernel kill this worker when the runner dies (even by
+    SIGKILL): a killed command stops all its work (its claims end with it; the next run resumes
+    its groups from their checkpoints)."""
     global _PROGRESS
     _PROGRESS = progress
+    if cores is not None:
+        placement.pin(cores.get())
     try:
         import ctypes
 
@@ -153,9 +159,9 @@ def _start_worker(progress) -> None:
 
 def _worker(group: SeedGroup, out: str, tags: dict, label: str, cache, every: int) -> Outcome:
     """In a worker process: train one group into the store; progress lines go to the runner."""
-    from vebench.cli import enable_compilation_cache
+    from vebench.cli import prepare_jax
 
-    enable_compilation_cache(Path(cache) if cache else None)
+    prepare_jax(Path(cache) if cache else None)
 
     def on_interval(k: int, row: dict) -> None:
         _PROGRESS.put(f"  [{label}]{_interval_line(group.spec, k, row)[1:]}")
@@ -226,7 +232,7 @@ def run_scale(
     echo(
         f"suite {scale.suite}, scale {scale.name}: {scale.runs} runs in {len(plans)} seed "
         f"groups; {summary.skipped} done in {out}, {total} to train"
-        + (f"; {jobs} groups at once" if jobs > 1 else "")
+        + (f"; {jobs} groups at once, {_placement_line(jobs)}" if jobs > 1 else "")
     )
     for damage in store.damaged:
         echo(f"  {damage.line()}: it is trained again if it belongs to this scale")
@@ -292,6 +298,23 @@ def run_scale(
     return summary
 
 
+def _placement_line(jobs: int) -> str:
+    """How `jobs` workers sit on this process's cores: 'on cores 0 | 1 (one slice each)' or
+    'sharing 2 cores' (fewer cores than jobs)."""
+    cores = placement.schedulable_cores()
+    slices = placement.core_slices(jobs, cores)
+    if not slices:
+        return f"sharing {len(cores)} core{'' if len(cores) == 1 else 's'}"
+
+    def span(piece: tuple[int, ...]) -> str:
+        contiguous = piece == tuple(range(piece[0], piece[-1] + 1))
+        if len(piece) > 1 and contiguous:
+            return f"{piece[0]}-{piece[-1]}"
+        return ",".join(map(str, piece))
+
+    return f"on cores {' | '.join(span(p) for p in slices)} (one slice each)"
+
+
 def _claimed_by(who: dict | None) -> str:
     """'claimed by HOST pid PID (Slurm job J)' for a claim's holder record."""
     who = who or {}
@@ -318,8 +341,14 @@ def _run_parallel(
 
     printer = threading.Thread(target=forward, daemon=True)
     printer.start()
+    # One slice of the cores per worker: a pool starts exactly `jobs` workers and replaces
+    # none (a dead worker breaks the pool), so each initialiser takes one slice.
+    slices = placement.core_slices(jobs, placement.schedulable_cores())
+    cores = context.Queue() if slices else None
+    for piece in slices:
+        cores.put(piece)
     pool = futures.ProcessPoolExecutor(
-        jobs, mp_context=context, initializer=_start_worker, initargs=(lines,)
+        jobs, mp_context=context, initializer=_start_worker, initargs=(lines, cores)
     )
     lost: list[int] = []
     try:

@@ -119,9 +119,9 @@ class GroupJob:
         import submitit
 
         from vebench import interrupts
-        from vebench.cli import enable_compilation_cache
+        from vebench.cli import prepare_jax
 
-        enable_compilation_cache(Path(self.cache) if self.cache else None)
+        prepare_jax(Path(self.cache) if self.cache else None)
         # submitit's handler of the pre-emption signal (checkpoint, requeue, exit) runs as soon
         # as the signal arrives, not once the training interval in flight returns (outside a
         # submitit job there is no handler, and nothing changes).

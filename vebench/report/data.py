@@ -46,6 +46,8 @@ OPTIONAL_COLUMNS = {
     "resumed_from_interval": 0,  # runs from before mid-run checkpoints were never resumed
     "host_cores": np.nan,
     "host_cpu": "unknown",
+    "process_cores": np.nan,  # vebench.placement: runs from before it did not record them
+    "xla_flags": "unknown",
 }
 # The columns that name the program that trained a run: the runs of one vmapped program share
 # them (a group trained a seed at a time with `--seeds` is one program per seed).

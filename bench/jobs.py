@@ -1,0 +1,111 @@
+"""Seed groups at once: `vebench run --jobs 2` against one group at a time and against two
+unplaced processes (what `--jobs 2` was before `vebench.placement`).
+
+Two seed groups of the study's slowest kind on CPU (Cartpole SwingUp SAC-AE oracle, H = 10 and
+20, one seed, 3,000 steps), each configuration into a fresh store with a warm compilation cache:
+
+- one at a time: `vebench run --jobs 1`;
+- two unplaced: two `vebench run --jobs 1` processes at once, one group each (both may run on
+  every core, XLA's default threads);
+- `--jobs 2`: the runner's two workers, each on a slice of the cores of its own.
+
+Prints the wall of each, the throughput against one at a time, and whether every non-timing
+metric of every run is bit for bit the same in the three stores. Writes bench/results/jobs.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pandas as pd
+
+VEBENCH = str(Path(sys.executable).parent / "vebench")
+
+SUITE = """
+description = "two SAC-AE oracle groups on Cartpole SwingUp (bench of --jobs)"
+seeds = 1
+[fixed]
+env = "cartpole_swingup"
+agent = "sac"
+steps = 3000
+evals = 2
+eval_episodes = 2
+profile_phases = false
+[grid]
+horizon = [10, 20]
+[[methods]]
+expansion = "actor"
+model = "oracle"
+[scales.smoke]
+"""
+
+
+def wall(commands: list[list[str]]) -> float:
+    """Seconds from starting `commands` together to the last one's end (each must succeed)."""
+    t0 = time.perf_counter()
+    procs = [
+        subprocess.Popen(c, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) for c in commands
+    ]
+    for proc, command in zip(procs, commands, strict=True):
+        _, err = proc.communicate()
+        if proc.returncode != 0:
+            raise SystemExit(f"{' '.join(command)} failed:\n{err.decode()[-2000:]}")
+    return time.perf_counter() - t0
+
+
+def learning_metrics(store: Path) -> pd.DataFrame:
+    """The store's metrics but the wall-clock and host ones, by (horizon, env step, metric)."""
+    runs = pd.read_csv(store / "runs.csv")[["run_id", "horizon"]]
+    metrics = pd.read_csv(store / "metrics.csv").merge(runs, on="run_id")
+    keep = ~metrics.metric.str.startswith(("time_", "host_"))
+    return metrics[keep].drop(columns="run_id").sort_values(["horizon", "env_step", "metric"])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("bench/results/jobs.json"))
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        suite = tmp / "jobs.toml"
+        suite.write_text(SUITE)
+        base = [VEBENCH, "run", str(suite), "--scale", "smoke", "--cache-dir", str(tmp / "c")]
+
+        def run(out: str, *extra: str) -> list[str]:
+            return [*base, "--out", str(tmp / out), *extra]
+
+        wall([run("warmup", "--jobs", "1")])  # fills the compilation cache
+        walls = {
+            "one at a time (--jobs 1)": wall([run("one", "--jobs", "1")]),
+            "two unplaced processes": wall(
+                [run("unplaced", "--jobs", "1", "--only", f"horizon={h}") for h in (10, 20)]
+            ),
+            "--jobs 2 (placed)": wall([run("placed", "--jobs", "2")]),
+        }
+        reference = learning_metrics(tmp / "one").reset_index(drop=True)
+        same = {
+            name: learning_metrics(tmp / store).reset_index(drop=True).equals(reference)
+            for name, store in (("two unplaced processes", "unplaced"), ("--jobs 2", "placed"))
+        }
+        placed = pd.read_csv(tmp / "placed" / "runs.csv")[["horizon", "process_cores", "xla_flags"]]
+    one = walls["one at a time (--jobs 1)"]
+    print("| configuration | wall (s) | throughput vs one at a time |")
+    print("|---|---|---|")
+    for name, seconds in walls.items():
+        print(f"| {name} | {seconds:.0f} | {one / seconds:.2f}x |")
+    print(f"\n--jobs 2's runs: {placed.to_dict('records')}")
+    for name, equal in same.items():
+        print(f"metrics of {name} equal to one at a time, bit for bit: {equal}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    record = {"walls_s": walls, "bit_for_bit": same, "placed_runs": placed.to_dict("records")}
+    args.out.write_text(json.dumps(record, indent=2))
+
+
+if __name__ == "__main__":
+    main()
