@@ -1,16 +1,19 @@
-"""Seed groups at once: `vebench run --jobs 2` against one group at a time and against two
-unplaced processes (what `--jobs 2` was before `vebench.placement`).
+"""Seed groups at once: `vebench run --jobs 2 --pin-workers` against one group at a time and
+against two unpinned processes (what `--jobs 2` does without `--pin-workers`).
 
-Two seed groups of the study's slowest kind on CPU (Cartpole SwingUp SAC-AE oracle, H = 10 and
-20, one seed, 3,000 steps), each configuration into a fresh store with a warm compilation cache:
+Two seed groups of the study's slowest kind on CPU (Cartpole SwingUp SAC-AE oracle, H = 5 and
+10, one seed, 2,000 steps by default), each configuration into a fresh store with a warm
+compilation cache:
 
 - one at a time: `vebench run --jobs 1`;
-- two unplaced: two `vebench run --jobs 1` processes at once, one group each (both may run on
-  every core, XLA's default threads);
-- `--jobs 2`: the runner's two workers, each on a slice of the cores of its own.
+- two unpinned: two `vebench run --jobs 1` processes at once, one group each (both may run on
+  every core, XLA's default threads), as `--jobs 2`'s workers do;
+- `--jobs 2 --pin-workers`: the runner's two workers, each on a slice of the cores of its own.
 
 Prints the wall of each, the throughput against one at a time, and whether every non-timing
-metric of every run is bit for bit the same in the three stores. Writes bench/results/jobs.json.
+metric of every run is the same, bit for bit, as one at a time: the unpinned ones are; pinned
+workers compute the numbers of a process of their cores (`vebench.placement`). Writes
+bench/results/jobs.json.
 """
 
 from __future__ import annotations
@@ -33,12 +36,12 @@ seeds = 1
 [fixed]
 env = "cartpole_swingup"
 agent = "sac"
-steps = 3000
+steps = {steps}
 evals = 2
 eval_episodes = 2
 profile_phases = false
 [grid]
-horizon = [10, 20]
+horizon = [5, 10]
 [[methods]]
 expansion = "actor"
 model = "oracle"
@@ -70,28 +73,35 @@ def learning_metrics(store: Path) -> pd.DataFrame:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("bench/results/jobs.json"))
+    parser.add_argument("--steps", type=int, default=2000, help="environment steps per run")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         suite = tmp / "jobs.toml"
-        suite.write_text(SUITE)
+        suite.write_text(SUITE.format(steps=args.steps))
         base = [VEBENCH, "run", str(suite), "--scale", "smoke", "--cache-dir", str(tmp / "c")]
 
         def run(out: str, *extra: str) -> list[str]:
             return [*base, "--out", str(tmp / out), *extra]
 
-        wall([run("warmup", "--jobs", "1")])  # fills the compilation cache
+        # Fill the compilation cache for both placements (a process of one core compiles with
+        # another XLA flag, so its programs are cached under other keys).
+        wall([run("warmup", "--jobs", "1")])
+        wall([run("warmup-pinned", "--jobs", "2", "--pin-workers")])
         walls = {
             "one at a time (--jobs 1)": wall([run("one", "--jobs", "1")]),
-            "two unplaced processes": wall(
-                [run("unplaced", "--jobs", "1", "--only", f"horizon={h}") for h in (10, 20)]
+            "two unpinned processes": wall(
+                [run("unpinned", "--jobs", "1", "--only", f"horizon={h}") for h in (5, 10)]
             ),
-            "--jobs 2 (placed)": wall([run("placed", "--jobs", "2")]),
+            "--jobs 2 --pin-workers": wall([run("placed", "--jobs", "2", "--pin-workers")]),
         }
         reference = learning_metrics(tmp / "one").reset_index(drop=True)
         same = {
             name: learning_metrics(tmp / store).reset_index(drop=True).equals(reference)
-            for name, store in (("two unplaced processes", "unplaced"), ("--jobs 2", "placed"))
+            for name, store in (
+                ("two unpinned processes", "unpinned"),
+                ("--jobs 2 --pin-workers", "placed"),
+            )
         }
         placed = pd.read_csv(tmp / "placed" / "runs.csv")[["horizon", "process_cores", "xla_flags"]]
     one = walls["one at a time (--jobs 1)"]
@@ -99,7 +109,7 @@ def main() -> None:
     print("|---|---|---|")
     for name, seconds in walls.items():
         print(f"| {name} | {seconds:.0f} | {one / seconds:.2f}x |")
-    print(f"\n--jobs 2's runs: {placed.to_dict('records')}")
+    print(f"\n--jobs 2 --pin-workers' runs: {placed.to_dict('records')}")
     for name, equal in same.items():
         print(f"metrics of {name} equal to one at a time, bit for bit: {equal}")
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -159,17 +159,29 @@ def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, r
     assert "2 groups at once" in done.stderr and "[group 2] interval 2/2" in done.stderr
     assert not list((two / ".work").glob("*"))
     assert_same_results(two, one)
-    # Placement (vebench.placement): on a host of 2 cores or more, each worker had a core
-    # slice of its own, and a worker of one core ran XLA's Eigen on its calling thread.
+    assert (results.load_runs(two).process_cores == len(placement.schedulable_cores())).all()
+
+    # --pin-workers (vebench.placement): on a host of 2 cores or more, each worker trains on a
+    # core slice of its own, and a worker of one core runs XLA's Eigen on its calling thread.
+    # (Its numbers are those of a process of its cores, so they are not compared with `one`.)
+    pinned = tmp_path / "pinned"
+    done = subprocess.run(
+        vebench_run(tiny, pinned, cache, "--jobs", "2", "--pin-workers"),
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "summary: 4 complete" in done.stdout
     slices = placement.core_slices(2, placement.schedulable_cores())
-    rows = results.load_runs(two)
+    rows = results.load_runs(pinned)
     if slices:
         assert "(one slice each)" in done.stderr
         assert sorted(rows.process_cores) == sorted(len(p) for p in slices for _ in range(2))
         one_core = rows.process_cores == 1
         assert rows.xla_flags[one_core].str.contains(placement.ONE_THREAD_FLAG).all()
     else:
-        assert "sharing 1 core" in done.stderr and (rows.process_cores == 1).all()
+        assert "unpinned (fewer cores than jobs)" in done.stderr
 
     # SIGKILL the runner while its workers train: the workers die with it (no orphan writes
     # into staging), and the same command completes the store with the same numbers.

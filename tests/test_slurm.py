@@ -230,6 +230,7 @@ def test_the_slurm_executor_refuses_bad_options_and_a_missing_submitit(tmp_path,
         (("--partition", "gpu"), "--partition needs --executor slurm"),
         (("--executor", "slurm", "--time-limit", "0"), "bad --time-limit 0; allowed"),
         (("--executor", "slurm", "--jobs", "2"), "--jobs is for --executor local"),
+        (("--executor", "slurm", "--pin-workers"), "--pin-workers is for --executor local"),
         (("--checkpoint-every", "-1"), "bad --checkpoint-every -1"),
     ):
         result = invoke(*extra)

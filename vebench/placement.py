@@ -16,16 +16,22 @@ trains slower than its share. Measured with `vebench time` on an AMD EPYC (famil
 | 2 | unpinned, Eigen on the calling thread | 83.8-84.5 |
 | 2 | one core each (pinned), Eigen on the calling thread | 65.2-65.7 |
 
-So the runner's workers each get a slice of the cores of their own (`core_slices`, `pin`), and
-a process with one core (a pinned worker, `taskset`, a Slurm job of one CPU) runs Eigen on its
-calling thread (`use_one_thread_on_one_core`, which every training process calls as it starts):
-1.3x the throughput of two unpinned workers, 1.6x that of one process at a time (52.6 ms
-against 65.5 / 2). Eigen's
-threads change how an operation is split, not its arithmetic: a Cartpole SwingUp CE-learned run
-(3,000 steps, every metric of both intervals) was bit for bit the same either way.
+So `vebench run --jobs N --pin-workers` gives each worker a slice of the cores of its own
+(`core_slices`, `pin`), and a process with one core (a pinned worker, `taskset`, a Slurm job of
+one CPU) runs Eigen on its calling thread (`use_one_thread_on_one_core`, which every training
+process calls as it starts): 1.3x the throughput of two unpinned workers, 1.6x that of one
+process at a time (52.6 ms against 65.5 / 2).
+
+Pinning is asked for, not the default, because XLA compiles for the cores a process may use:
+measured (same host, Cartpole SwingUp SAC-AE oracle H = 5, 600 steps), a process on one core
+computes other numbers than one on two cores from the first interval on (losses and gradient
+statistics apart in the 4th to 6th digit there; final returns 0.3083 and 0.3092), with or
+without the Eigen flag; the flag itself changes no number (two cores: bit for bit; one core:
+bit for bit; so also a CE-learned run of 3,000 steps on two cores). A pinned worker's runs are
+thus those of a process of its cores, not those of `--jobs 1` on the whole machine.
 
 Every run records what it had (`record`: `process_cores`, `xla_flags` in its row), so a wall time
-says how it was run.
+says how it was run and a run can be trained again as it was (`taskset -c` to as many cores).
 """
 
 from __future__ import annotations

@@ -14,10 +14,11 @@ Any number of runners (and Slurm jobs) can share DIR: each group is claimed by t
 that trains it, and a runner that finds a group claimed skips it as running elsewhere.
 
 With `jobs` > 1 the runner trains that many seed groups at once, each in its own worker process
-(spawned: a fresh JAX per worker), pinned to a slice of the cores of its own where there are at
-least as many cores as jobs; a worker with one core runs XLA's Eigen operations on its calling
-thread (`vebench.placement`: measured 1.3x the throughput of unpinned workers; the same numbers
-as one at a time). The default is what the machine holds (`default_jobs`).
+(spawned: a fresh JAX per worker, the same XLA settings, so the same numbers as one at a time).
+With `pin_workers`, each is pinned to a slice of the cores of its own (`vebench.placement`:
+1.3x the throughput of unpinned workers on 2 cores), and computes the numbers of a process of
+that many cores, which XLA compiles for differently. The default is what the machine holds
+(`default_jobs`).
 """
 
 from __future__ import annotations
@@ -215,13 +216,15 @@ def run_scale(
     echo: Callable[[str], None],
     store: results.StoreContents | None = None,
     jobs: int = 1,
+    pin_workers: bool = False,
     cache_dir: Path | None = None,
     checkpoint_every: int = CHECKPOINT_EVERY,
     suite_source: str = "",
 ) -> Summary:
     """Train every run of `scale` not done in `out`, `jobs` seed groups at once, with progress
     through `echo`. `store`: the store's contents when the caller has read them already (each
-    read checks every file). `cache_dir`: the workers' JAX compilation cache (jobs > 1).
+    read checks every file). `pin_workers`: each worker on a core slice of its own
+    (`vebench.placement`). `cache_dir`: the workers' JAX compilation cache (jobs > 1).
     `checkpoint_every`: intervals between mid-run checkpoints (`vebench.group`)."""
     out = Path(out)
     store = results.read_store(out) if store is None else store
@@ -232,7 +235,7 @@ def run_scale(
     echo(
         f"suite {scale.suite}, scale {scale.name}: {scale.runs} runs in {len(plans)} seed "
         f"groups; {summary.skipped} done in {out}, {total} to train"
-        + (f"; {jobs} groups at once, {_placement_line(jobs)}" if jobs > 1 else "")
+        + (f"; {jobs} groups at once{_placement_line(jobs, pin_workers)}" if jobs > 1 else "")
     )
     for damage in store.damaged:
         echo(f"  {damage.line()}: it is trained again if it belongs to this scale")
@@ -292,19 +295,20 @@ def run_scale(
     else:
         # Runs of a group whose worker died are counted failed (exit status 1), not recorded.
         summary.failed += _run_parallel(
-            todo, out, jobs, tags, cache_dir, checkpoint_every, echo, started, recorded
+            todo, out, jobs, pin_workers, tags, cache_dir, checkpoint_every, echo, started, recorded
         )
     echo(f"[runs {finished}/{total}] finished in {_duration(time.perf_counter() - t0)}")
     return summary
 
 
-def _placement_line(jobs: int) -> str:
-    """How `jobs` workers sit on this process's cores: 'on cores 0 | 1 (one slice each)' or
-    'sharing 2 cores' (fewer cores than jobs)."""
-    cores = placement.schedulable_cores()
-    slices = placement.core_slices(jobs, cores)
+def _placement_line(jobs: int, pin: bool) -> str:
+    """How pinned workers sit on this process's cores: ', pinned to cores 0 | 1 (one slice
+    each)', or ', unpinned (fewer cores than jobs)'; '' for workers not asked to be pinned."""
+    if not pin:
+        return ""
+    slices = placement.core_slices(jobs, placement.schedulable_cores()) if pin else []
     if not slices:
-        return f"sharing {len(cores)} core{'' if len(cores) == 1 else 's'}"
+        return ", unpinned (fewer cores than jobs)"
 
     def span(piece: tuple[int, ...]) -> str:
         contiguous = piece == tuple(range(piece[0], piece[-1] + 1))
@@ -312,7 +316,7 @@ def _placement_line(jobs: int) -> str:
             return f"{piece[0]}-{piece[-1]}"
         return ",".join(map(str, piece))
 
-    return f"on cores {' | '.join(span(p) for p in slices)} (one slice each)"
+    return f", pinned to cores {' | '.join(span(p) for p in slices)} (one slice each)"
 
 
 def _claimed_by(who: dict | None) -> str:
@@ -323,11 +327,11 @@ def _claimed_by(who: dict | None) -> str:
 
 
 def _run_parallel(
-    todo, out: Path, jobs: int, tags, cache_dir, every: int, echo, started, recorded
+    todo, out: Path, jobs: int, pin: bool, tags, cache_dir, every: int, echo, started, recorded
 ) -> int:
-    """`todo`'s groups in a pool of `jobs` spawned workers, each claiming and recording its
-    group in `out` (`vebench.group.train_group`). Returns the number of runs lost to workers
-    that died."""
+    """`todo`'s groups in a pool of `jobs` spawned workers (with `pin`, each on a core slice of
+    its own), each claiming and recording its group in `out` (`vebench.group.train_group`).
+    Returns the number of runs lost to workers that died."""
     context = multiprocessing.get_context("spawn")
     lines = context.Queue()
     stop = threading.Event()
@@ -343,7 +347,7 @@ def _run_parallel(
     printer.start()
     # One slice of the cores per worker: a pool starts exactly `jobs` workers and replaces
     # none (a dead worker breaks the pool), so each initialiser takes one slice.
-    slices = placement.core_slices(jobs, placement.schedulable_cores())
+    slices = placement.core_slices(jobs, placement.schedulable_cores()) if pin else []
     cores = context.Queue() if slices else None
     for piece in slices:
         cores.put(piece)
