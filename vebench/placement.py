@@ -39,8 +39,8 @@ from __future__ import annotations
 import os
 
 # XLA's flag that runs Eigen's operations on the calling thread (no intra-op pool).
-ONE_THREAD_FLAG = "--xla_cpu_multi_thread_eigen=false"
 EIGEN_FLAG_NAME = "--xla_cpu_multi_thread_eigen"
+ONE_THREAD_FLAG = f"{EIGEN_FLAG_NAME}=false"
 
 
 def schedulable_cores() -> tuple[int, ...]:

@@ -203,7 +203,7 @@ def available_memory_bytes() -> int:
 def default_jobs(plans: list[GroupPlan]) -> int:
     """Seed groups at once: the usable cores, as far as the memory holds the largest group."""
     todo = [p for p in plans if p.todo]
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cores = len(placement.schedulable_cores())
     if not todo:
         return 1
     largest = max(group_memory_bytes(p) for p in todo)
@@ -232,10 +232,13 @@ def run_scale(
     summary = Summary(skipped=sum(len(p.done) for p in plans))
     total = sum(len(p.todo) for p in plans)
     todo = [(i, p) for i, p in enumerate(plans, 1) if p.todo]
+    # One slice of the cores per pinned worker ([]: unpinned, or fewer cores than jobs).
+    pinned = pin_workers and jobs > 1
+    slices = placement.core_slices(jobs, placement.schedulable_cores()) if pinned else []
     echo(
         f"suite {scale.suite}, scale {scale.name}: {scale.runs} runs in {len(plans)} seed "
         f"groups; {summary.skipped} done in {out}, {total} to train"
-        + (f"; {jobs} groups at once{_placement_line(jobs, pin_workers)}" if jobs > 1 else "")
+        + (f"; {jobs} groups at once{_placement_line(pin_workers, slices)}" if jobs > 1 else "")
     )
     for damage in store.damaged:
         echo(f"  {damage.line()}: it is trained again if it belongs to this scale")
@@ -295,26 +298,27 @@ def run_scale(
     else:
         # Runs of a group whose worker died are counted failed (exit status 1), not recorded.
         summary.failed += _run_parallel(
-            todo, out, jobs, pin_workers, tags, cache_dir, checkpoint_every, echo, started, recorded
+            todo, out, jobs, slices, tags, cache_dir, checkpoint_every, echo, started, recorded
         )
     echo(f"[runs {finished}/{total}] finished in {_duration(time.perf_counter() - t0)}")
     return summary
 
 
-def _placement_line(jobs: int, pin: bool) -> str:
-    """How pinned workers sit on this process's cores: ', pinned to cores 0 | 1 (one slice
-    each)', or ', unpinned (fewer cores than jobs)'; '' for workers not asked to be pinned."""
+def _placement_line(pin: bool, slices: list[tuple[int, ...]]) -> str:
+    """How pinned workers sit on the cores: ', pinned to cores 0 | 1 (one slice each)', or
+    ', unpinned (fewer cores than jobs)'; '' for workers not asked to be pinned."""
     if not pin:
         return ""
-    slices = placement.core_slices(jobs, placement.schedulable_cores()) if pin else []
     if not slices:
         return ", unpinned (fewer cores than jobs)"
 
     def span(piece: tuple[int, ...]) -> str:
         contiguous = piece == tuple(range(piece[0], piece[-1] + 1))
-        if len(piece) > 1 and contiguous:
-            return f"{piece[0]}-{piece[-1]}"
-        return ",".join(map(str, piece))
+        return (
+            f"{piece[0]}-{piece[-1]}"
+            if len(piece) > 1 and contiguous
+            else ",".join(map(str, piece))
+        )
 
     return f", pinned to cores {' | '.join(span(p) for p in slices)} (one slice each)"
 
@@ -327,10 +331,11 @@ def _claimed_by(who: dict | None) -> str:
 
 
 def _run_parallel(
-    todo, out: Path, jobs: int, pin: bool, tags, cache_dir, every: int, echo, started, recorded
+    todo, out: Path, jobs: int, slices, tags, cache_dir, every: int, echo, started, recorded
 ) -> int:
-    """`todo`'s groups in a pool of `jobs` spawned workers (with `pin`, each on a core slice of
-    its own), each claiming and recording its group in `out` (`vebench.group.train_group`).
+    """`todo`'s groups in a pool of `jobs` spawned workers (each pinned to one of `slices`
+    where given, `placement.core_slices`), each claiming and recording its group in `out`
+    (`vebench.group.train_group`).
     Returns the number of runs lost to workers that died."""
     context = multiprocessing.get_context("spawn")
     lines = context.Queue()
@@ -347,7 +352,6 @@ def _run_parallel(
     printer.start()
     # One slice of the cores per worker: a pool starts exactly `jobs` workers and replaces
     # none (a dead worker breaks the pool), so each initialiser takes one slice.
-    slices = placement.core_slices(jobs, placement.schedulable_cores()) if pin else []
     cores = context.Queue() if slices else None
     for piece in slices:
         cores.put(piece)
