@@ -44,6 +44,18 @@ def test_seeds_replace_the_scales_and_those_done_stay_done(tiny, reference, tmp_
     assert "--seeds: bad seeds '3-1': range '3-1' is reversed" in bad.output
 
 
+def test_seeds_apart_plans_each_seed_as_a_group_and_those_done_stay_done(tiny, reference):
+    ref, cache = reference  # seeds 0 and 1 of both groups recorded, each group one program
+    result = CliRunner().invoke(
+        app, vebench_run(tiny, ref, cache, "--dry-run", "--seeds", "0-2", "--seeds-apart")[1:]
+    )
+    assert result.exit_code == 0, result.output
+    assert "[1/6] sac H=0 P=1 on point_mass, seeds 0: done" in result.output
+    assert "[3/6] sac H=0 P=1 on point_mass, seeds 2: train seeds 2" in result.output
+    assert "[6/6] sac-retrace H=2 P=1 on point_mass, seeds 2: train seeds 2" in result.output
+    assert "4 of 6 runs done, 2 to train" in result.output
+
+
 def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, reference, tmp_path):
     (ref, cache), out = reference, tmp_path / "out"
 

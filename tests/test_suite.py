@@ -185,6 +185,17 @@ def test_only_keeps_the_matching_groups(loaded):
         suites.parse_only(["env"])
 
 
+def test_seeds_apart_gives_each_seed_a_group_of_its_own(loaded):
+    s = loaded["diminishing-horizon"].scale("cpu").only({"env": ("cartpole_swingup",)})
+    apart = s.with_seeds((0, 4)).seeds_apart()
+    assert len(apart.groups) == 2 * len(s.groups) and apart.runs == 2 * len(s.groups)
+    assert [g.seeds for g in apart.groups[:4]] == [(0,), (4,), (0,), (4,)]
+    assert [g.spec for g in apart.groups[:4]] == [s.groups[0].spec] * 2 + [s.groups[1].spec] * 2
+    together = [rid for g in s.with_seeds((0, 4)).groups for rid in g.run_ids()]
+    assert [rid for g in apart.groups for rid in g.run_ids()] == together
+    assert apart.cost == s.with_seeds((0, 4)).cost
+
+
 GOOD = """
 seeds = 2
 [fixed]

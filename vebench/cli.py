@@ -208,9 +208,12 @@ def list_cli(
             )
 
 
-def chosen_plan(suite: str, scale: str, only: list[str] | None, seeds: str | None):
+def chosen_plan(
+    suite: str, scale: str, only: list[str] | None, seeds: str | None, seeds_apart: bool = False
+):
     """(suite, scale) as `run` and `time` select them: the suite's scale, its `--only` groups,
-    `--seeds` in place of the scale's; bad input exits 2 naming the option."""
+    `--seeds` in place of the scale's, each seed a group of its own with `seeds_apart`; bad
+    input exits 2 naming the option."""
     from vebench import suite as suites
 
     try:
@@ -225,6 +228,8 @@ def chosen_plan(suite: str, scale: str, only: list[str] | None, seeds: str | Non
             chosen = chosen.with_seeds(tuple(parse_seeds(seeds)))
         except SpecError as exc:
             fail(f"--seeds: {exc}")
+    if seeds_apart:
+        chosen = chosen.seeds_apart()
     return loaded, chosen
 
 
@@ -249,6 +254,14 @@ def run_cli(
             "beside a scale's 0-2 (those done stay done)"
         ),
     ] = None,
+    seeds_apart: Annotated[
+        bool,
+        typer.Option(
+            "--seeds-apart",
+            help="train each seed as a program of its own, so that --jobs N trains a group's "
+            "seeds at once (their numbers are a one-seed program's; see program_seeds)",
+        ),
+    ] = False,
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="print the plan, write nothing")
     ] = False,
@@ -310,7 +323,7 @@ def run_cli(
     """
     from vebench import runner
 
-    loaded, chosen = chosen_plan(suite, scale, only, seeds)
+    loaded, chosen = chosen_plan(suite, scale, only, seeds, seeds_apart)
     if jobs is not None and not 1 <= jobs <= runner.MAX_JOBS:
         fail(f"bad --jobs {jobs}; allowed: an integer from 1 to {runner.MAX_JOBS}")
     check_slurm_options(executor, locals())

@@ -121,6 +121,16 @@ class Scale:
         groups = tuple(dataclasses.replace(g, seeds=tuple(seeds)) for g in self.groups)
         return dataclasses.replace(self, groups=groups)
 
+    def seeds_apart(self) -> Scale:
+        """Every group split into one group per seed, in the same order (group 1's seeds, then
+        group 2's): each seed then trains as a program of its own, so `--jobs N` spreads one
+        group's seeds over N workers. Run ids stay those of the seeds; the numbers are those of
+        a one-seed program (`program_seeds`), not of the seeds vmapped together."""
+        groups = tuple(
+            dataclasses.replace(g, seeds=(seed,)) for g in self.groups for seed in g.seeds
+        )
+        return dataclasses.replace(self, groups=groups)
+
     def only(self, filters: dict[str, tuple[str, ...]]) -> Scale:
         """The groups whose spec matches every filter: field -> allowed values, compared as
         text (``{"env": ("hopper",), "horizon": ("0", "5")}``). Raises `SuiteError` for an
