@@ -14,7 +14,7 @@ import pytest
 from tiny_suite import assert_same_results, vebench_run
 from typer.testing import CliRunner
 
-from vebench import placement, results, runner
+from vebench import placement, results, runner, status
 from vebench import suite as suites
 from vebench.cli import app
 
@@ -117,9 +117,10 @@ def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, referen
 def test_a_killed_group_resumes_from_its_checkpoint_with_the_numbers_of_an_uninterrupted_run(
     tiny, reference, tmp_path
 ):
-    """SIGKILL once the first group's checkpoint after interval 1 is saved: the same command
-    resumes that group from it (interval 1 is not trained again) and the store equals the
-    uninterrupted run's, bit for bit (wall times aside)."""
+    """SIGKILL once the first group's checkpoint after interval 1 is saved (`vebench status`,
+    the runner stopped, says so): the same command resumes that group from it (interval 1 is
+    not trained again) and the store equals the uninterrupted run's, bit for bit (wall times
+    aside)."""
     (ref, cache), out = reference, tmp_path / "out"
     cmd = vebench_run(tiny, out, cache, "--checkpoint-every", "1")
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -127,6 +128,13 @@ def test_a_killed_group_resumes_from_its_checkpoint_with_the_numbers_of_an_unint
     while not list((out / ".work").glob("*/checkpoint/1/_CHECKPOINT_METADATA")):
         assert time.monotonic() < deadline and proc.poll() is None
         time.sleep(0.01)
+    proc.send_signal(signal.SIGSTOP)  # --jobs 1: the group trains in this process
+    (scale,), _ = status.store_status(out)
+    first = suites.load(str(tiny)).scale("smoke").groups[0]
+    assert scale.counts["running"] == 2, scale.counts
+    assert scale.details[0].startswith(f"  running: {first.label}: ")
+    assert f"pid {proc.pid} since " in scale.details[0]
+    assert scale.details[0].endswith(", checkpoint after interval 1 of 2")
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not list((out / "runs").glob("*.json"))

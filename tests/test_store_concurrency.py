@@ -227,7 +227,9 @@ def test_status_counts_runs_by_state_from_store_claims_and_jobs(
     with locks.claim_group(out, group_key(g2)):
         c, details = counts()
         assert c["running"] == 2 and c["missing"] == 0
-        assert details == [f"  running: {g2.label}: {os.uname().nodename} pid {os.getpid()}"]
+        (line,) = details
+        assert line.startswith(f"  running: {g2.label}: {os.uname().nodename} pid {os.getpid()} ")
+        assert line.endswith(", no checkpoint yet")
     record = {"job_id": "7_1", "stderr": "/logs/7_1_0_log.err", "suite": "tiny", "scale": "smoke"}
     results.atomic_write(locks.group_dir(out, group_key(g2)) / "slurm.json", json.dumps(record))
     for state, counted in (("PENDING", "queued"), ("CANCELLED", "failed")):
@@ -281,7 +283,9 @@ def test_status_sees_a_group_run_with_other_seeds_by_its_runs(
         results.atomic_write(work / "group.json", json.dumps(describe(one, {"scale": "smoke"})))
         (st,), _ = status.store_status(out)
         assert st.counts["running"] == 1 and st.counts["missing"] == 1, st.counts
-        assert st.details == [f"  running: {g2.label}: {os.uname().nodename} pid {os.getpid()}"]
+        (line,) = st.details
+        assert line.startswith(f"  running: {g2.label}: {os.uname().nodename} pid {os.getpid()} ")
+        assert line.endswith(", no checkpoint yet")
     record = {"job_id": "8_0", "stderr": "/logs/8_0.err", "suite": "tiny", "scale": "smoke"}
     record["run_ids"] = one.run_ids()
     results.atomic_write(work / "slurm.json", json.dumps(record))

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+CHECKPOINT_DIR = "checkpoint"  # a group's checkpoints, in its folder of DIR/.work
 _ACTIVE: TrainCheckpoint | None = None  # the checkpoint of the training now running, if any
 
 
@@ -128,6 +129,21 @@ class TrainCheckpoint:
         """Delete every checkpoint (the group's runs are recorded)."""
         self.close()
         shutil.rmtree(self.directory, ignore_errors=True)
+
+
+def saved_intervals(directory: Path) -> int:
+    """Intervals done in the newest checkpoint in `directory` (orbax names a finished save's
+    folder by its step, here the intervals done, once it holds the save's metadata), 0 where
+    there is none; read from the folder names alone, without orbax, for `vebench status`."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        return 0
+    steps = [
+        int(d.name)
+        for d in directory.iterdir()
+        if d.name.isdigit() and (d / "_CHECKPOINT_METADATA").exists()
+    ]
+    return max(steps, default=0)
 
 
 @contextlib.contextmanager

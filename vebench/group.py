@@ -145,7 +145,7 @@ def _train_claimed(group, out, tags, on_interval, every, work: Path, todo) -> Ou
 
     staging = work / "staging"
     shutil.rmtree(staging, ignore_errors=True)  # a dead holder's partial writes
-    ckpt = checkpoint.TrainCheckpoint(work / "checkpoint", every, fingerprint(group))
+    ckpt = checkpoint.TrainCheckpoint(work / checkpoint.CHECKPOINT_DIR, every, fingerprint(group))
     with checkpoint.active(ckpt):
         rows = train_and_record(group.spec, list(group.seeds), staging, on_interval, tags, ckpt)
     keep = [r for r in rows if r["seed"] in todo]

@@ -133,16 +133,16 @@ def work_records(out: Path) -> list[dict]:
 
 def live_run_claims(out: Path, records: list[dict], skip_key: str = "") -> dict[str, dict]:
     """run id -> the holder of a live claim on a group that trains it (a group record of
-    `work_records` listing the run), the group `skip_key` left out. By run, not by group: a
-    group run with `--seeds` (seed 2 alone) is a group of its own beside the scale's group of
-    the same runs."""
+    `work_records` listing the run), with that group's `key`, the group `skip_key` left out.
+    By run, not by group: a group run with `--seeds` (seed 2 alone) is a group of its own
+    beside the scale's group of the same runs."""
     holders: dict[str, dict] = {}
     for rec in records:
         if rec["kind"] != "group" or rec["key"] == skip_key:
             continue
         if (holder := claim_holder(out, rec["key"])) is not None:
             for run_id in rec.get("run_ids", []):
-                holders.setdefault(run_id, holder)
+                holders.setdefault(run_id, {**holder, "key": rec["key"]})
     return holders
 
 

@@ -5,7 +5,9 @@ A run is, in this order of precedence:
 - complete / diverged: its record is in the store (a diverged run is a result);
 - running: a group that trains it is claimed by a live process (a local runner, a worker, a
   Slurm job), or that group's Slurm job is running. The group is the scale's or one of other
-  seeds (`vebench run --seeds 2` trains seed 2 as a group of its own): runs are matched by id;
+  seeds (`vebench run --seeds 2` trains seed 2 as a group of its own): runs are matched by id.
+  Its line names the holder, since when it holds the claim and the intervals in the group's
+  newest mid-run checkpoint (where a kill would resume it);
 - queued: that group's Slurm job is pending (or requeued);
 - failed: its record says failed, or that group's last Slurm job ended without finishing it
   (cancelled, timed out for good, failed, out of memory);
@@ -19,6 +21,7 @@ import shutil
 from pathlib import Path
 
 from vebench import locks, results
+from vebench.checkpoint import CHECKPOINT_DIR, saved_intervals
 
 STATES = ("complete", "diverged", "running", "queued", "failed", "missing")
 
@@ -90,6 +93,23 @@ def _scheduler_states(jobs: list[str]) -> tuple[dict[str, str], str]:
     return slurm.job_states(jobs), ""
 
 
+def _where_running(out: Path, holder: dict, intervals: int) -> str:
+    """'vm pid 12 since 2026-12-22T13:27:45Z, checkpoint after interval 3 of 10' for the
+    holder of a running group's claim (its group's `key`, as `locks.live_run_claims` gives
+    it); 'starting' before a holder has written its record (or for a running Slurm job)."""
+    if "host" not in holder:
+        return "starting"
+    text = f"{holder['host']} pid {holder['pid']}"
+    if holder.get("since"):
+        text += f" since {holder['since']}"
+    if "key" in holder:
+        done = saved_intervals(locks.group_dir(out, holder["key"]) / CHECKPOINT_DIR)
+        text += (
+            f", checkpoint after interval {done} of {intervals}" if done else ", no checkpoint yet"
+        )
+    return text
+
+
 def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
     """The status of every suite and scale found in store `out`, and a note on the scheduler."""
     from vebench import slurm
@@ -119,6 +139,8 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
             # is held before its group.json is written; a job record may lack run ids).
             key = group_key(g)
             group_holder = locks.claim_holder(out, key)
+            if group_holder is not None:
+                group_holder = {**group_holder, "key": key}
             group_job = jobs_by_key.get(key)
             holder = job = state = None
             group_counts = dict.fromkeys(STATES, 0)
@@ -147,8 +169,7 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
                 counts[s] += n
             job_text = f"Slurm job {job['job_id']} {state or 'state unknown'}" if job else ""
             if group_counts["running"]:
-                who = holder or {}
-                where = f"{who['host']} pid {who['pid']}" if "host" in who else "starting"
+                where = _where_running(out, holder or {}, g.spec.evals)
                 details.append(f"  running: {g.label}: {where}" + (f"; {job_text}" if job else ""))
             elif group_counts["queued"]:
                 details.append(f"  queued: {g.label}: {job_text}")
