@@ -10,10 +10,12 @@ compilation cache:
   every core, XLA's default threads), as `--jobs 2`'s workers do;
 - `--jobs 2 --pin-workers`: the runner's two workers, each on a slice of the cores of its own.
 
-Prints the wall of each, the throughput against one at a time, and whether every non-timing
-metric of every run is the same, bit for bit, as one at a time: the unpinned ones are; pinned
-workers compute the numbers of a process of their cores (`vebench.placement`). Writes
-bench/results/jobs.json.
+Prints the wall of each (start-up, compilation from the warm cache and training), each run's
+training seconds (`train_s`: what a long run is made of) and the training throughput against one
+at a time (runs at once x one at a time's mean `train_s` / the configuration's mean), and
+whether every non-timing metric of every run is the same, bit for bit, as one at a time: the
+unpinned ones are; pinned workers compute the numbers of a process of their cores
+(`vebench.placement`). Writes bench/results/jobs.json.
 """
 
 from __future__ import annotations
@@ -70,6 +72,11 @@ def learning_metrics(store: Path) -> pd.DataFrame:
     return metrics[keep].drop(columns="run_id").sort_values(["horizon", "env_step", "metric"])
 
 
+def training_seconds(store: Path) -> list[float]:
+    """Each run's `train_s` (the training loop, compilation and start-up excluded), by horizon."""
+    return pd.read_csv(store / "runs.csv").sort_values("horizon").train_s.tolist()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("bench/results/jobs.json"))
@@ -88,6 +95,11 @@ def main() -> None:
         # another XLA flag, so its programs are cached under other keys).
         wall([run("warmup", "--jobs", "1")])
         wall([run("warmup-pinned", "--jobs", "2", "--pin-workers")])
+        stores = {
+            "one at a time (--jobs 1)": ("one", 1),
+            "two unpinned processes": ("unpinned", 2),
+            "--jobs 2 --pin-workers": ("placed", 2),
+        }
         walls = {
             "one at a time (--jobs 1)": wall([run("one", "--jobs", "1")]),
             "two unpinned processes": wall(
@@ -103,17 +115,34 @@ def main() -> None:
                 ("--jobs 2 --pin-workers", "placed"),
             )
         }
+        trains = {name: training_seconds(tmp / store) for name, (store, _) in stores.items()}
         placed = pd.read_csv(tmp / "placed" / "runs.csv")[["horizon", "process_cores", "xla_flags"]]
     one = walls["one at a time (--jobs 1)"]
-    print("| configuration | wall (s) | throughput vs one at a time |")
-    print("|---|---|---|")
+    one_train = sum(trains["one at a time (--jobs 1)"]) / 2
+    print(
+        "| configuration | wall (s) | wall throughput vs one at a time "
+        "| train_s of each run (H = 5, 10) | training throughput vs one at a time |"
+    )
+    print("|---|---|---|---|---|")
+    throughputs = {}
     for name, seconds in walls.items():
-        print(f"| {name} | {seconds:.0f} | {one / seconds:.2f}x |")
+        at_once = stores[name][1]
+        throughputs[name] = at_once * one_train / (sum(trains[name]) / len(trains[name]))
+        each = ", ".join(f"{t:.1f}" for t in trains[name])
+        print(
+            f"| {name} | {seconds:.0f} | {one / seconds:.2f}x | {each} | {throughputs[name]:.2f}x |"
+        )
     print(f"\n--jobs 2 --pin-workers' runs: {placed.to_dict('records')}")
     for name, equal in same.items():
         print(f"metrics of {name} equal to one at a time, bit for bit: {equal}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    record = {"walls_s": walls, "bit_for_bit": same, "placed_runs": placed.to_dict("records")}
+    record = {
+        "walls_s": walls,
+        "train_s": trains,
+        "training_throughput": throughputs,
+        "bit_for_bit": same,
+        "placed_runs": placed.to_dict("records"),
+    }
     args.out.write_text(json.dumps(record, indent=2))
 
 
