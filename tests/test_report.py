@@ -789,6 +789,35 @@ def test_time_table_says_how_loaded_and_how_fast_the_host_was(tmp_path):
     assert "host speed" in timetable.markdown(table, compare_paper=False)
 
 
+def test_time_table_says_how_many_cores_each_program_could_use(tmp_path):
+    """Plain SAC on both cores, CE H = 5 pinned to one, Retrace H = 5 from before the cores were
+    recorded (each group one program of seeds 0, 1): the cells carry their cores, the rows the
+    range over their cells (the plain H = 0 cell is in both)."""
+    store, env = tmp_path / "store", "inverted_pendulum"
+    for spec, cores in (
+        (RunSpec(env=env), 2),
+        (RunSpec(env=env, expansion="critic", model="oracle", horizon=5), 1),
+    ):
+        prov = {**PROV, "host_cores": 2, "process_cores": cores}
+        add_group(store, spec, lambda s: 100.0, seeds=(0, 1), prov=prov)
+    add_group(
+        store, RunSpec(env=env, expansion="retrace", horizon=5), lambda s: 150.0, seeds=(0, 1)
+    )
+    table = timetable.measured(data.per_run(data.load(store)))
+    cells = table.set_index(["method", "horizon"])
+    assert cells.loc[("SAC-CE (oracle)", 5), "process_cores_max"] == 1
+    assert cells.loc[("SAC-CE (oracle)", 0), "process_cores_min"] == 2
+    assert cells.loc[("SAC-Retrace", 5), "process_cores_unrecorded"] == 1
+    wide = timetable.wide(table, compare_paper=False).set_index("method")
+    assert wide.loc["SAC-CE (oracle)", "cores/process"] == "1-2"
+    assert wide.loc["SAC-Retrace", "cores/process"] == "2 (1 program unrecorded)"
+    unrecorded = table[table.method == "SAC-Retrace"].assign(
+        process_cores_min=np.nan, process_cores_max=np.nan, process_cores_unrecorded=2
+    )
+    assert timetable.wide(unrecorded, compare_paper=False)["cores/process"].item() == "unrecorded"
+    assert "cores/process" in timetable.markdown(table, compare_paper=False)
+
+
 def test_time_table_ranges_print_one_number_where_both_ends_print_the_same():
     row = dict(setting="inverted_pendulum", method="SAC-Retrace", seeds_per_program=3)
     row.update(seconds=60.0, ratio_h0=1.0, device="cpu:cpu", host_cores=2)

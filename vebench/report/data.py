@@ -302,8 +302,9 @@ def per_run(res: Results) -> pd.DataFrame:
     """One row per run that has evaluations: identity, status, final return (the last
     evaluation) and AUC (the mean evaluation return over training, `area_under_curve`); a
     diverged run scored by the diverged-run rule (`scores`); host_load and host_gflops, the
-    means over its intervals of the host's load average and speed (NaN for runs from before
-    they were recorded)."""
+    means over its intervals of the host's load average and speed, and process_cores, the
+    cores its process could run on (`vebench.placement`; NaN for runs from before they were
+    recorded)."""
     curves = metric_frame(res, "eval_return")
     if curves.empty:
         return pd.DataFrame(columns=["run_id", "setting", "final", "auc"])
@@ -337,6 +338,7 @@ def per_run(res: Results) -> pd.DataFrame:
         "started_at",
         "host_cores",
         "host_cpu",
+        "process_cores",
     ]
     runs = res.runs.assign(training_s=training_seconds(res.runs))
     keys.append("training_s")

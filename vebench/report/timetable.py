@@ -83,7 +83,10 @@ def _row_name(agent: str, expansion: str, model: str, particles: int) -> str:
 
 def measured(summary: pd.DataFrame) -> pd.DataFrame:
     """Long table: setting, env, method, agent, expansion, model, particles, horizon, seconds,
-    ratio_h0, programs, seeds_per_program, device, host_load, host_cores, host_gflops.
+    ratio_h0, programs, seeds_per_program, device, host_load, host_cores, host_gflops, and the
+    cores the cell's programs could run on (process_cores_min / _max over those that recorded
+    it, process_cores_unrecorded: how many did not; a pinned program's time is a one-core
+    process's, `vebench.placement`).
     summary: `data.per_run` rows (runs with evaluations; failed runs have none and are not
     timed), whose program seconds are `training_s` (`data.training_seconds`: a resumed run's
     phases over all its programs), or rows without it (`timed`'s), whose seconds are wall minus
@@ -93,7 +96,7 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
         if "training_s" in summary
         else summary.wall_s - summary.compile_s.fillna(0.0)
     )
-    for column in (*HOST_SUMMARIES, "host_cores"):
+    for column in (*HOST_SUMMARIES, "host_cores", "process_cores"):
         if column not in s:
             s[column] = np.nan
     config = ["setting", "env", "agent", "expansion", "model", "particles", "horizon"]
@@ -108,6 +111,9 @@ def measured(summary: pd.DataFrame) -> pd.DataFrame:
             host_load=("host_load", "median"),
             host_cores=("host_cores", "max"),
             host_gflops=("host_gflops", "median"),
+            process_cores_min=("process_cores", "min"),
+            process_cores_max=("process_cores", "max"),
+            process_cores_unrecorded=("process_cores", lambda c: int(c.isna().sum())),
         )
         .reset_index()
     )
@@ -288,7 +294,10 @@ NOTE = (
     "median 1-minute load average while they trained, of the host's cores (above them, the "
     "programs shared the CPU; blank: not recorded); host speed: the range over the row's "
     "cells of the median GFLOP/s of a fixed kernel while they trained (`vebench.hostspeed`: "
-    "times of hosts of different speed are not the methods' differences; blank: not recorded)"
+    "times of hosts of different speed are not the methods' differences; blank: not recorded); "
+    "cores/process: the cores each program's process could run on (a pinned program, "
+    "`--pin-workers` or `taskset -c`, trains on one core and its time is not comparable with "
+    "a program of the whole host's; unrecorded: runs from before it was recorded)"
 )
 TIMED_NOTE = (
     "times: the estimated training time of one program, compilation excluded, from `vebench "
@@ -298,7 +307,8 @@ TIMED_NOTE = (
     "within one measurement; a configuration timed by several measurements: of those that "
     "timed H=0, the newest estimator's (the column estimator), the quietest (lowest load per "
     "core); host load: the median 1-minute load average during the measurement; host speed: "
-    "the median GFLOP/s of a fixed kernel during it (`vebench.hostspeed`; blank: not recorded)"
+    "the median GFLOP/s of a fixed kernel during it (`vebench.hostspeed`; blank: not "
+    "recorded); cores/process: the cores the measuring process could run on"
 )
 PAPER_NOTE = "; paper: NVIDIA A100, oracle dynamics, per run (appendix, 'Computation Times')"
 
@@ -326,6 +336,21 @@ def _speed_range(cells: pd.DataFrame) -> str:
     without one."""
     text = _value_range(cells.host_gflops, 0) if "host_gflops" in cells else ""
     return text + " GFLOP/s" if text else ""
+
+
+def _cores_range(cells: pd.DataFrame) -> str:
+    """The cores per process of the cells' programs: '2', '1-2', '1 (2 programs unrecorded)',
+    'unrecorded' where none recorded them; '' for cells without the columns."""
+    if "process_cores_min" not in cells:
+        return ""
+    lo, hi = cells.process_cores_min.min(), cells.process_cores_max.max()
+    unrecorded = int(cells.process_cores_unrecorded.sum())
+    if not np.isfinite(lo):
+        return "unrecorded"
+    text = f"{lo:.0f}" if lo == hi else f"{lo:.0f}-{hi:.0f}"
+    if unrecorded:
+        text += f" ({unrecorded} program{'s' if unrecorded > 1 else ''} unrecorded)"
+    return text
 
 
 def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
@@ -356,6 +381,7 @@ def wide(table: pd.DataFrame, compare_paper: bool) -> pd.DataFrame:
         row["seeds/program"] = str(int(g.seeds_per_program.iloc[0]))
         row["host load"] = _load_range(g)
         row["host speed"] = _speed_range(g)
+        row["cores/process"] = _cores_range(g)
         rows.append(row)
     return pd.DataFrame(rows)
 
