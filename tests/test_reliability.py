@@ -332,6 +332,53 @@ def test_a_scheduler_signal_runs_its_handler_at_once_and_once(body):
     assert out == "checkpointed and requeued\n", (out, err)
 
 
+# A training's checkpoint with the state of interval 1 offered but not saved (saves only when
+# asked: every=0), active while the body runs; {directory} is filled in by the test.
+WITH_AN_ACTIVE_CHECKPOINT = """
+import numpy as np, jax.numpy as jnp
+from vebench import checkpoint, interrupts
+ckpt = checkpoint.TrainCheckpoint({directory!r}, 0, "fingerprint")
+ckpt.offer(1, {{"w": jnp.arange(3.0)}}, [{{"loss": np.array([0.5])}}], {{}}, last=False)
+with interrupts.interruptible("what was kept"), checkpoint.active(ckpt):
+"""
+
+
+RESTORE = """
+import jax, jax.numpy as jnp
+from vebench import checkpoint
+abstract = {{"w": jax.ShapeDtypeStruct((3,), jnp.float32)}}
+done, state, rows, _ = checkpoint.TrainCheckpoint({directory!r}, 0, "fingerprint").restore(abstract)
+print(done, state["w"].tolist(), rows[0]["loss"].tolist())
+"""
+
+
+@pytest.mark.parametrize("body", [SPIN_FOREVER, PYTHON_FOREVER], ids=["in-a-program", "in-python"])
+@pytest.mark.parametrize("sig,status", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+def test_an_interrupted_training_saves_its_last_completed_interval(tmp_path, body, sig, status):
+    """Ctrl-C or SIGTERM while a training's main thread waits on an interval's program (the
+    watcher saves) or runs Python (the interrupt leaving the training saves, or the watcher,
+    whichever is first): the state of the last completed interval, not yet checkpointed, is
+    saved before the process ends, said once, and restores."""
+    from vebench import checkpoint
+
+    directory = tmp_path / "checkpoint"
+    prelude = WITH_AN_ACTIVE_CHECKPOINT.format(directory=str(directory))
+    indented = "".join(f"    {line}\n" if line else "\n" for line in body.splitlines())
+    returncode, _, err = _signal_a_spinning_process(prelude, sig, indented)
+    assert returncode == status, err
+    assert err.count(f"checkpoint after interval 1 kept in {directory}: run again to resume") == 1
+    assert err.strip().endswith(f"interrupted ({sig.name}): what was kept"), err
+    assert checkpoint.saved_intervals(directory) == 1
+    # Restored in a process of its own: this one forks its next children, so it imports no JAX.
+    restored = subprocess.run(
+        [sys.executable, "-c", RESTORE.format(directory=str(directory))],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert restored.stdout == "1 [0.0, 1.0, 2.0] [0.5]\n", restored.stderr[-3000:]
+
+
 @pytest.mark.parametrize(
     "args,fragment",
     [

@@ -14,9 +14,10 @@ import pytest
 from tiny_suite import assert_same_results, vebench_run
 from typer.testing import CliRunner
 
-from vebench import placement, results, runner, status
+from vebench import checkpoint, locks, placement, results, runner, status
 from vebench import suite as suites
 from vebench.cli import app
+from vebench.group import group_key
 
 
 def test_dry_run_prints_the_plan_and_writes_nothing(tiny, tmp_path):
@@ -224,6 +225,52 @@ def test_jobs_train_groups_in_parallel_with_the_numbers_of_one_at_a_time(tiny, r
     assert proc.wait(timeout=60) == 143
     assert "interrupted (SIGTERM)" in proc.stderr.read()
     assert_gone(workers, "SIGTERM")
+
+
+def test_sigterm_has_each_worker_save_its_groups_last_interval(tiny, reference, tmp_path):
+    """SIGTERM to a `--jobs 2` runner once both workers have reported interval 1 of 6, with no
+    periodic checkpoints (--checkpoint-every 0): the worker still training (at least the one
+    that reported last: five intervals to go) saves its group's last completed interval
+    before it ends (the runner waits for it), says so, and records nothing more; a group that
+    had finished is recorded. The same command resumes the saved groups from there."""
+    _, cache = reference
+    suite = tmp_path / "six.toml"
+    suite.write_text(
+        tiny.read_text().replace("steps = 600", "steps = 1800").replace("evals = 2", "evals = 6")
+    )
+    groups = suites.load(str(suite)).scale("smoke").groups
+    out = tmp_path / "out"
+    cmd = vebench_run(suite, out, cache, "--jobs", "2", "--checkpoint-every", "0")
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    seen, lines = set(), []
+    while seen != {"[group 1]", "[group 2]"}:
+        line = proc.stderr.readline()
+        assert line, "".join(lines[-30:])
+        lines.append(line)
+        seen |= {g for g in ("[group 1]", "[group 2]") if f"{g} interval 1/6" in line}
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=120) == 143
+    err = "".join(lines) + proc.stderr.read()
+    assert "interrupted (SIGTERM)" in err and "Traceback" not in err, err[-3000:]
+    recorded = results.completed_run_ids(out)
+    saved = {}
+    for g in groups:
+        k = checkpoint.saved_intervals(locks.group_dir(out, group_key(g)) / "checkpoint")
+        if set(g.run_ids()) <= recorded:
+            assert k == 0, g.label  # a recorded group's checkpoint is gone
+        else:
+            assert not set(g.run_ids()) & recorded and 1 <= k < 6, (g.label, k, err[-3000:])
+            saved[g.label] = k
+    assert saved and err.count("checkpoint after interval ") == len(saved)
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert again.stderr.count("resumed from its checkpoint") == len(saved)
+    runs = results.load_runs(out)
+    assert len(runs) == 4 and (runs.status == "complete").all()
+    resumed = runs[runs.resumed_from_interval > 0]
+    assert sorted(resumed.resumed_from_interval) == sorted(
+        k for k in saved.values() for _ in (0, 1)
+    )
 
 
 @pytest.mark.parametrize("jobs", ["0", "-1", "1025", "two"])

@@ -16,6 +16,7 @@ resumes from another's state (it is deleted, and this run checkpoints afresh).
 from __future__ import annotations
 
 import contextlib
+import os
 import shutil
 import threading
 from pathlib import Path
@@ -39,6 +40,9 @@ class TrainCheckpoint:
         self._latest: tuple[int, Any, list[dict], dict] | None = None  # offered, maybe unsaved
         self.saved_at = 0  # intervals done in the newest checkpoint on disk
         self._saving = False
+        self._announced = False  # an interrupt's line said where the checkpoint is
+        self._stopping = False  # interrupted: `offer` takes no more states
+        self._latest_is_last = False  # the newest offered state ends the training
         # A scheduler's signal may save from the interrupts watcher while training offers.
         self._lock = threading.RLock()
 
@@ -87,11 +91,18 @@ class TrainCheckpoint:
 
     def offer(self, done: int, state, rows: list[dict], record: dict, last: bool) -> None:
         """The state after `done` intervals: kept for `save_latest`, and saved now when
-        `done` is a multiple of `every` (not after the last interval: the run is written)."""
+        `done` is a multiple of `every` (not after the last interval: the run is written).
+        Once an interrupt has saved the checkpoint (`active`), the training thread stops here
+        for good, so that nothing after the signal is recorded."""
         with self._lock:
-            self._latest = (done, state, rows, record)
-            if self.every and done % self.every == 0 and not last:
-                self.save_latest()
+            stopping = self._stopping
+            if not stopping:
+                self._latest = (done, state, rows, record)
+                self._latest_is_last = last
+                if self.every and done % self.every == 0 and not last:
+                    self.save_latest()
+        if stopping:  # interrupted: record nothing more; the watcher ends the process
+            threading.Event().wait()
 
     def save_latest(self) -> int:
         """Save the newest offered state if it is newer than the saved one; returns the
@@ -127,8 +138,9 @@ class TrainCheckpoint:
 
     def discard(self) -> None:
         """Delete every checkpoint (the group's runs are recorded)."""
-        self.close()
-        shutil.rmtree(self.directory, ignore_errors=True)
+        with self._lock:  # not under a save
+            self.close()
+            shutil.rmtree(self.directory, ignore_errors=True)
 
 
 def saved_intervals(directory: Path) -> int:
@@ -148,13 +160,42 @@ def saved_intervals(directory: Path) -> int:
 
 @contextlib.contextmanager
 def active(ckpt: TrainCheckpoint | None):
-    """Make `ckpt` the one `save_active` saves while the block trains."""
+    """Make `ckpt` the one `save_active` saves while the block trains, and the one saved when
+    the process is interrupted (Ctrl-C, SIGTERM): by the interrupts watcher as the signal
+    arrives (the main thread may be inside an interval's program, `vebench.interrupts`), or by
+    the main thread as the interrupt leaves the block, whichever comes first (the other finds
+    it saved)."""
     global _ACTIVE
+    from vebench import interrupts
+
+    interrupts.on_signal(_save_interrupted)
     _ACTIVE = ckpt
     try:
         yield
+    except KeyboardInterrupt:
+        _save_interrupted()
+        raise
     finally:
         _ACTIVE = None
+
+
+def _save_interrupted() -> None:
+    """Save the active checkpoint's newest state, and say where it is kept (on fd 2: the
+    main thread may hold sys.stderr's lock)."""
+    ckpt = _ACTIVE
+    if ckpt is None:
+        return
+    with ckpt._lock:  # the watcher and the main thread may both get here: one line
+        ckpt._stopping = True
+        if ckpt._latest_is_last:
+            return  # training is over and its runs are being written: nothing to resume
+        done = ckpt.save_latest()
+        if not done or ckpt._announced:
+            return
+        ckpt._announced = True
+    line = f"checkpoint after interval {done} kept in {ckpt.directory}: run again to resume\n"
+    with contextlib.suppress(OSError):
+        os.write(2, line.encode())
 
 
 def save_active() -> int | None:

@@ -15,6 +15,11 @@ way the process ends with `os._exit`, as a SIGKILL would end it, and that is saf
 every store write is a rename of a complete file, a checkpoint counts only once orbax has
 committed it, and a group's claim is a flock the kernel releases.
 
+Before the grace the watcher runs the `on_signal` actions: a training process saves the state
+of its last completed interval there (`vebench.checkpoint.active`), so Ctrl-C or a SIGTERM
+loses at most the interval in flight. A runner waiting for its `--jobs` workers to save holds
+the end off meanwhile (`exit_held`).
+
 `act_at_once(sig)` uses the same watcher for a scheduler's signal whose Python handler must not
 wait for the program either: submitit's SIGUSR2 handler (a Slurm job's time limit or
 pre-emption) saves a checkpoint and requeues the job, and Slurm kills the job `--signal-delay`
@@ -33,10 +38,16 @@ import traceback
 from collections.abc import Callable
 
 GRACE_S = 3.0  # the main thread's time to unwind before the watcher ends the process
+HOLD_MAX_S = 120.0  # how long an `exit_held` block may delay that end beyond the grace
 EXIT_STATUS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
 _once = threading.Lock()  # the interrupted line is printed once, by whichever path is first
 _actions: dict[int, Callable[[int], None]] = {}  # signal number -> what the watcher does
+_on_signal: dict[Callable[[], None], None] = {}  # run by the watcher as SIGINT/SIGTERM arrive
+_holds = 0  # `exit_held` blocks open
+_holds_lock = threading.Lock()
+_no_holds = threading.Event()
+_no_holds.set()
 
 
 class Terminated(KeyboardInterrupt):
@@ -52,16 +63,17 @@ def signal_of(exc: KeyboardInterrupt) -> signal.Signals:
     return signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT
 
 
-def exit_interrupted(sig: signal.Signals, what: str) -> None:
-    """Print `interrupted (SIGNAME): what` on stderr and end the process with 130 (SIGINT) or
-    143 (SIGTERM) without waiting for programs still in flight. Never returns."""
+def exit_interrupted(sig: signal.Signals, what: str | None) -> None:
+    """Print `interrupted (SIGNAME): what` on stderr (nothing where `what` is None: a worker,
+    whose runner prints the line) and end the process with 130 (SIGINT) or 143 (SIGTERM)
+    without waiting for programs still in flight. Never returns."""
     if _once.acquire(blocking=False):
-        line = f"interrupted ({sig.name}): {what}\n".encode()
         for stream in (sys.stdout, sys.stderr):
             with contextlib.suppress(OSError, ValueError):
                 stream.flush()
-        with contextlib.suppress(OSError):
-            os.write(2, line)  # not sys.stderr: the main thread may hold its lock
+        if what is not None:
+            with contextlib.suppress(OSError):  # not sys.stderr: the main thread may hold its lock
+                os.write(2, f"interrupted ({sig.name}): {what}\n".encode())
         os._exit(EXIT_STATUS[sig])
     threading.Event().wait()  # the other path is printing the line and ending the process
 
@@ -90,9 +102,40 @@ def _start_watcher() -> None:
     threading.Thread(target=_watch, args=(read_fd,), daemon=True, name="interrupts").start()
 
 
-def _grace_then_exit(what: str) -> Callable[[int], None]:
+def on_signal(action: Callable[[], None]) -> None:
+    """Have the watcher run `action` as soon as SIGINT or SIGTERM arrives, before the grace
+    (once per process however often registered): to save what would be lost, while the main
+    thread may still be inside a program. An action that raises is reported and skipped."""
+    _on_signal[action] = None
+
+
+@contextlib.contextmanager
+def exit_held():
+    """While the block runs, the watcher's end of the process waits (up to HOLD_MAX_S after
+    the grace): for a main thread that is not blocked but waits on purpose, e.g. for its
+    workers to save their checkpoints."""
+    global _holds
+    with _holds_lock:
+        _holds += 1
+        _no_holds.clear()
+    try:
+        yield
+    finally:
+        with _holds_lock:
+            _holds -= 1
+            if _holds == 0:
+                _no_holds.set()
+
+
+def _grace_then_exit(what: str | None) -> Callable[[int], None]:
     def act(number: int) -> None:
+        for action in list(_on_signal):
+            try:
+                action()
+            except Exception:
+                traceback.print_exc()
         threading.Event().wait(GRACE_S)
+        _no_holds.wait(HOLD_MAX_S)
         exit_interrupted(signal.Signals(number), what)
 
     return act
@@ -128,11 +171,17 @@ def _only_wakes_the_watcher(signum, frame) -> None:
     must stay installed for CPython to write the signal to the wakeup fd)."""
 
 
-def install(what: str) -> None:
+def install(what: str | None, unwind: bool = True) -> None:
     """From the main thread, before a command's long work: SIGTERM raises `Terminated` as
-    Ctrl-C raises KeyboardInterrupt, and both end the process within `GRACE_S` even if the
-    main thread is blocked; `what` ends the interrupted line (what was kept, how to go on)."""
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    Ctrl-C raises KeyboardInterrupt, and both end the process within `GRACE_S` (after the
+    `on_signal` actions, and any `exit_held` block) even if the main thread is blocked; `what`
+    ends the interrupted line (what was kept, how to go on; None: no line). `unwind=False`
+    (a pool's worker, whose main thread may wait for its next task in the pool's own code):
+    nothing is raised in the main thread, the watcher alone acts and ends the process."""
+    main_handler = _raise_terminated if unwind else _only_wakes_the_watcher
+    signal.signal(signal.SIGTERM, main_handler)
+    if not unwind:
+        signal.signal(signal.SIGINT, _only_wakes_the_watcher)
     for sig in EXIT_STATUS:
         _actions[sig] = _grace_then_exit(what)
     _start_watcher()

@@ -35,7 +35,7 @@ from collections.abc import Callable
 from concurrent import futures
 from pathlib import Path
 
-from vebench import placement, results
+from vebench import interrupts, placement, results
 from vebench.group import CHECKPOINT_EVERY, DONE, Outcome, train_group
 from vebench.suite import Scale, SeedGroup, format_seeds
 
@@ -147,6 +147,9 @@ def _start_worker(progress, cores) -> None:
     _PROGRESS = progress
     if cores is not None:
         placement.pin(cores.get())
+    # Ctrl-C (the terminal signals every worker) or the runner's SIGTERM: save the group's
+    # last completed interval and end; the runner prints the interrupted line.
+    interrupts.install(None, unwind=False)
     try:
         import ctypes
 
@@ -169,6 +172,10 @@ def _worker(group: SeedGroup, out: str, tags: dict, label: str, cache, every: in
 
     return train_group(group, Path(out), tags, on_interval, every)
 
+
+# How long an interrupted runner waits for each worker to save its checkpoint and end (the
+# save of the largest cpu-scale group's replay takes seconds).
+WORKER_SAVE_S = 60.0
 
 # Resident memory of a worker besides its replay: the interpreter, jax, brax, the networks and
 # the compiled programs (measured: 0.8 GB for SAC on InvertedPendulum, 3 seeds).
@@ -386,9 +393,15 @@ def _run_parallel(
                 announced += 1
     except BaseException:
         # Interrupted: end the workers now (Python 3.11's pool has no public way to; its
-        # shutdown forgets them, so they are taken first), then let the pool see them gone.
-        for proc in list((getattr(pool, "_processes", None) or {}).values()):
-            proc.terminate()
+        # shutdown forgets them, so they are taken first), each saving its group's last
+        # completed interval as it goes (this process's end waits for them), then let the
+        # pool see them gone.
+        procs = list((getattr(pool, "_processes", None) or {}).values())
+        with interrupts.exit_held():
+            for proc in procs:
+                proc.terminate()
+            for proc in procs:
+                proc.join(WORKER_SAVE_S)
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     finally:
