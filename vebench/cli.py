@@ -285,7 +285,8 @@ def run_cli(
     checkpoint_every: Annotated[
         int,
         typer.Option(
-            help="log intervals between mid-run checkpoints (0: only at a scheduler's signal)"
+            help="log intervals between mid-run checkpoints (0: only at a scheduler's signal, "
+            "Ctrl-C or SIGTERM)"
         ),
     ] = 2,  # vebench.group.CHECKPOINT_EVERY (not imported: the CLI starts without pandas)
     executor: Annotated[
