@@ -100,13 +100,14 @@ def main() -> None:
             "two unpinned processes": ("unpinned", 2),
             "--jobs 2 --pin-workers": ("placed", 2),
         }
-        walls = {
-            "one at a time (--jobs 1)": wall([run("one", "--jobs", "1")]),
-            "two unpinned processes": wall(
-                [run("unpinned", "--jobs", "1", "--only", f"horizon={h}") for h in (5, 10)]
-            ),
-            "--jobs 2 --pin-workers": wall([run("placed", "--jobs", "2", "--pin-workers")]),
+        commands = {
+            "one at a time (--jobs 1)": [run("one", "--jobs", "1")],
+            "two unpinned processes": [
+                run("unpinned", "--jobs", "1", "--only", f"horizon={h}") for h in (5, 10)
+            ],
+            "--jobs 2 --pin-workers": [run("placed", "--jobs", "2", "--pin-workers")],
         }
+        walls = {name: wall(cmds) for name, cmds in commands.items()}
         reference = learning_metrics(tmp / "one").reset_index(drop=True)
         same = {
             name: learning_metrics(tmp / store).reset_index(drop=True).equals(reference)

@@ -130,6 +130,22 @@ class TrainCheckpoint:
             self.saved_at = done
             return done
 
+    def save_for_interrupt(self) -> None:
+        """Stop taking states (`offer`), save the newest unless it ends the training (its runs
+        are being written), and say once where the checkpoint is kept (on fd 2: the main
+        thread may hold sys.stderr's lock). The watcher and the main thread may both call it."""
+        with self._lock:
+            self._stopping = True
+            if self._latest_is_last:
+                return
+            done = self.save_latest()
+            if not done or self._announced:
+                return
+            self._announced = True
+        line = f"checkpoint after interval {done} kept in {self.directory}: run again to resume\n"
+        with contextlib.suppress(OSError):
+            os.write(2, line.encode())
+
     def close(self) -> None:
         """Release orbax's manager (its files stay)."""
         if self._manager is not None:
@@ -180,22 +196,9 @@ def active(ckpt: TrainCheckpoint | None):
 
 
 def _save_interrupted() -> None:
-    """Save the active checkpoint's newest state, and say where it is kept (on fd 2: the
-    main thread may hold sys.stderr's lock)."""
-    ckpt = _ACTIVE
-    if ckpt is None:
-        return
-    with ckpt._lock:  # the watcher and the main thread may both get here: one line
-        ckpt._stopping = True
-        if ckpt._latest_is_last:
-            return  # training is over and its runs are being written: nothing to resume
-        done = ckpt.save_latest()
-        if not done or ckpt._announced:
-            return
-        ckpt._announced = True
-    line = f"checkpoint after interval {done} kept in {ckpt.directory}: run again to resume\n"
-    with contextlib.suppress(OSError):
-        os.write(2, line.encode())
+    """The active checkpoint's `save_for_interrupt`, where one is active."""
+    if _ACTIVE is not None:
+        _ACTIVE.save_for_interrupt()
 
 
 def save_active() -> int | None:
