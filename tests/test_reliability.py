@@ -12,6 +12,7 @@ import select
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -377,6 +378,30 @@ def test_an_interrupted_training_saves_its_last_completed_interval(tmp_path, bod
         timeout=300,
     )
     assert restored.stdout == "1 [0.0, 1.0, 2.0] [0.5]\n", restored.stderr[-3000:]
+
+
+def test_an_interrupt_save_returns_only_once_its_line_is_written(tmp_path, monkeypatch):
+    """The watcher and the main thread both save an interrupted training; the second to come
+    may end the process as soon as its call returns, so that call must wait for the first's
+    line (CI once ended a process between the watcher's save and its line)."""
+    from vebench import checkpoint
+
+    ckpt = checkpoint.TrainCheckpoint(tmp_path, 0, "fingerprint")
+    monkeypatch.setattr(ckpt, "save_latest", lambda: 1)  # interval 1 is saved; no orbax here
+    written, writing = [], threading.Event()
+
+    def slow_say(line: str) -> None:
+        writing.set()
+        time.sleep(0.5)
+        written.append(line)
+
+    monkeypatch.setattr(checkpoint, "_say", slow_say)
+    watcher = threading.Thread(target=ckpt.save_for_interrupt)
+    watcher.start()
+    assert writing.wait(10)
+    ckpt.save_for_interrupt()  # the main thread's, as the interrupt leaves the training
+    assert written == [f"checkpoint after interval 1 kept in {tmp_path}: run again to resume"]
+    watcher.join(10)
 
 
 @pytest.mark.parametrize(

@@ -133,7 +133,8 @@ class TrainCheckpoint:
     def save_for_interrupt(self) -> None:
         """Stop taking states (`offer`), save the newest unless it ends the training (its runs
         are being written), and say once where the checkpoint is kept (on fd 2: the main
-        thread may hold sys.stderr's lock). The watcher and the main thread may both call it."""
+        thread may hold sys.stderr's lock). The watcher and the main thread may both call it;
+        either returns only once the line is written, as either may end the process next."""
         with self._lock:
             self._stopping = True
             if self._latest_is_last:
@@ -142,9 +143,9 @@ class TrainCheckpoint:
             if not done or self._announced:
                 return
             self._announced = True
-        line = f"checkpoint after interval {done} kept in {self.directory}: run again to resume\n"
-        with contextlib.suppress(OSError):
-            os.write(2, line.encode())
+            # Written under the lock: the other caller, once it has the lock, may end the
+            # process at once, and the line must be out by then.
+            _say(f"checkpoint after interval {done} kept in {self.directory}: run again to resume")
 
     def close(self) -> None:
         """Release orbax's manager (its files stay)."""
@@ -157,6 +158,12 @@ class TrainCheckpoint:
         with self._lock:  # not under a save
             self.close()
             shutil.rmtree(self.directory, ignore_errors=True)
+
+
+def _say(line: str) -> None:
+    """`line` on stderr through fd 2 (not sys.stderr, whose lock another thread may hold)."""
+    with contextlib.suppress(OSError):
+        os.write(2, f"{line}\n".encode())
 
 
 def saved_intervals(directory: Path) -> int:
