@@ -892,6 +892,18 @@ expansion = "retrace"
 """
 
 
+def cover_plan(tmp_path, text: str = COVERAGE_SUITE):
+    """A variant `text` of COVERAGE_SUITE written to tmp_path: (its smoke scale, the scale's seed
+    groups by label without the environment, the run rows' tags naming the suite's file)."""
+    from vebench import suite as suites
+
+    path = tmp_path / "cover.toml"
+    path.write_text(text)
+    plan = suites.load(str(path)).scale("smoke")
+    by_label = {g.label.split(" on ")[0]: g for g in plan.groups}
+    return plan, by_label, {"suite": "cover", "scale": "smoke", "suite_source": str(path)}
+
+
 def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_run(tmp_path):
     from vebench import suite as suites
 
@@ -913,7 +925,9 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
     table, notes = coverage.coverage(res.runs)
     assert notes == []
     records = table.to_dict("records")
-    assert math.isnan(records[0].pop("est_hours"))  # no Retrace group recorded whole: no line
+    # H=1's seed left is estimated at its recorded seed's one-seed program (110 s, 0.0 h);
+    # no Retrace group is recorded whole: no line, so H=2 is unestimated
+    assert records[0].pop("est_hours") == 0.0
     assert records == [
         {
             "suite": "cover",
@@ -926,7 +940,7 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
             "hours_done": 0.1,  # plain SAC's group (100 s) and H=1's recorded seed (110 s)
             "still_to_run": "sac-retrace H=1 P=1 (seed 1 left); sac-retrace H=2 P=1",
             "timed": 0,
-            "unestimated": 2,
+            "unestimated": 1,
         }
     ]
     rep = write.build(res, "store")
@@ -935,7 +949,7 @@ def test_coverage_counts_the_plans_recorded_runs_and_names_the_groups_still_to_r
     assert md.index("## coverage") < md.index("## summary")
     assert (
         "| cover | smoke | point_mass | 3 | 1 | 6 | 3 | 0.1 | sac-retrace H=1 P=1 (seed 1 left); "
-        "sac-retrace H=2 P=1 |  | 0 | 2 |" in md
+        "sac-retrace H=2 P=1 | 0 | 0 | 1 |" in md
     )
     path.unlink()  # a suite no longer on disk: its plan is unknown, and the report says so
     table, notes = coverage.coverage(res.runs)
@@ -989,12 +1003,8 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     checkpoint: its last program's wall is 30 s, but its compile (10 s) and its phases summed
     over both programs (prefill 0 + train 350 + evaluate 40) make 400 s. The line through them
     is 100 H seconds: the groups still to run at H = 2 and 8 take 200 s and 800 s."""
-    from vebench import suite as suites
-
-    path = tmp_path / "cover.toml"
-    path.write_text(COVERAGE_SUITE.replace("horizon = [0, 1, 2]", "horizon = [0, 1, 2, 4, 8]"))
-    plan = suites.load(str(path)).scale("smoke")
-    by_label = {g.label.split(" on ")[0]: g for g in plan.groups}
+    text = COVERAGE_SUITE.replace("horizon = [0, 1, 2]", "horizon = [0, 1, 2, 4, 8]")
+    plan, by_label, tags = cover_plan(tmp_path, text)
     rows = []
 
     def record(label, wall, seeds=None, **phases):
@@ -1012,9 +1022,7 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
         evaluate_s=40.0,
     )
     record("sac H=0 P=1", 50.0, seeds=1, resumed_from_interval=0)  # half a group; no line
-    runs = pd.DataFrame(rows).assign(
-        status="complete", suite="cover", scale="smoke", suite_source=str(path)
-    )
+    runs = pd.DataFrame(rows).assign(status="complete", **tags)
     walls = coverage.walls_of(runs)
     assert sorted(seconds for _, seconds in walls.values()) == [50.0, 100.0, 100.0, 400.0, 400.0]
     lines = coverage.wall_estimates(plan.groups, walls)
@@ -1055,6 +1063,40 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     assert (row["timed"], row["unestimated"]) == (1, 0)
 
 
+def test_the_seeds_a_group_trained_apart_lacks_are_estimated_at_its_one_seed_programs(tmp_path):
+    """Three seeds a group. Retrace H=1 trained a seed at a time (`--seeds-apart`): seeds 0 and 1
+    in programs of 60 s and 70 s, seed 2 left: 65 s, its seeds' mean, and not the 900 s that
+    `vebench time` measured for its whole group's program. Retrace H=2's seeds 0 and 1 came from
+    one program (a suite whose seed list grew): `vebench run` trains it whole again, so its
+    measured 400 s holds. Plain SAC: nothing recorded, nothing measured, no line."""
+    _, by_label, tags = cover_plan(tmp_path, COVERAGE_SUITE.replace("seeds = 2", "seeds = 3"))
+    store = tmp_path / "store"
+    retrace1, retrace2 = by_label["sac-retrace H=1 P=1"], by_label["sac-retrace H=2 P=1"]
+    add_group(store, retrace1.spec, lambda s: 5.0, wall_s=60.0, tags=tags, seeds=(0,))
+    add_group(store, retrace1.spec, lambda s: 6.0, wall_s=70.0, tags=tags, seeds=(1,))
+    add_group(store, retrace2.spec, lambda s: 7.0, wall_s=230.0, tags=tags, seeds=(0, 1))
+    res = data.load(store)
+    walls = coverage.walls_of(res.runs)
+    assert coverage.seeds_left_seconds(retrace1, walls) == 65.0
+    assert coverage.seeds_left_seconds(retrace2, walls) is None
+    assert coverage.seeds_left_seconds(by_label["sac H=0 P=1"], walls) is None
+    whole = ",".join(map(str, retrace1.seeds))
+    timings = pd.DataFrame(
+        {
+            "config_id": [timing.config_id(retrace1.spec), timing.config_id(retrace2.spec)],
+            "program_seeds": [whole, whole],
+            "train_s": [900.0, 400.0],
+            "host_load": [1.0, 1.0],
+            "host_cores": [2, 2],
+            "timings_file": ["a.csv", "a.csv"],
+        }
+    )
+    (row,) = coverage.coverage(res.runs, timings)[0].to_dict("records")
+    assert row["still_to_run"] == "sac H=0 P=1; sac-retrace H=1,2 P=1 (seed 2 left)"
+    assert row["est_hours"] == round((65.0 + 400.0) / 3600, 1)  # 0.1, not (900 + 400) s: 0.4
+    assert (row["timed"], row["unestimated"]) == (1, 1)
+
+
 def test_a_group_trained_a_seed_at_a_time_is_timed_as_its_programs(tmp_path):
     """Plain SAC trained whole (seeds 0 and 1: one program of 100 s, compile 20 s); Retrace H=1
     a seed at a time (`--seeds 0`, then `--seeds 1`: programs of 60 s and 70 s); Retrace H=2
@@ -1063,13 +1105,8 @@ def test_a_group_trained_a_seed_at_a_time_is_timed_as_its_programs(tmp_path):
     H=1's cell is the median of its one-seed programs (40 s, 50 s: 45 s) in a row of its own,
     without a ratio (no plain one-seed program to compare it with); H=2 keeps plain SAC's
     (210 s / 80 s)."""
-    from vebench import suite as suites
-
-    path = tmp_path / "cover.toml"
-    path.write_text(COVERAGE_SUITE.replace("horizon = [0, 1, 2]", "horizon = [0, 1, 2, 4]"))
-    plan = suites.load(str(path)).scale("smoke")
-    by_label = {g.label.split(" on ")[0]: g for g in plan.groups}
-    tags = {"suite": "cover", "scale": "smoke", "suite_source": str(path)}
+    text = COVERAGE_SUITE.replace("horizon = [0, 1, 2]", "horizon = [0, 1, 2, 4]")
+    plan, by_label, tags = cover_plan(tmp_path, text)
     store = tmp_path / "store"
     add_group(
         store, by_label["sac H=0 P=1"].spec, lambda s: 10.0, wall_s=100.0, tags=tags, seeds=(0, 1)

@@ -10,8 +10,10 @@ when its row is complete or diverged (a diverged run is a result); failed runs a
 `hours_done` is the sum of the recorded runs' training walls, per group (`group_wall`: a group
 trained a seed at a time took the sum of its programs' walls; a partly recorded group counts
 the programs of its recorded seeds). A partly recorded group is still to run, with the seeds it
-lacks named; its estimate is its whole group's, since `vebench run` trains a group's seeds
-together in one program and records the missing ones (`--seeds` trains those alone).
+lacks named. Its estimate is its whole group's, since `vebench run` trains a group's seeds
+together in one program and records the missing ones; but where each of its recorded seeds was
+trained in a program of its own (`--seeds-apart`, `--seeds N`), the seeds it lacks will be too,
+and each is estimated at the mean wall of those programs (`seeds_left_seconds`).
 
 The hours still to run are, for a group measured by `vebench time`, its estimated training
 time there (the median over its measurements; `timed` counts these groups), and otherwise
@@ -148,6 +150,20 @@ def timed_seconds(timings: pd.DataFrame | None) -> dict[tuple[str, int], float]:
     }
 
 
+def seeds_left_seconds(group, walls) -> float | None:
+    """Seconds the seeds a partly recorded group lacks would take where every recorded seed of
+    it was trained in a program of its own: the mean of those programs' walls, times the seeds
+    left. None where none of its seeds is recorded, or one came from a program of several seeds
+    or of unrecorded seeds (`vebench run` trains such a group whole again). walls: `walls_of`."""
+    ids = group.run_ids()
+    programs = [walls[r] for r in ids if r in walls]
+    if not programs or len(programs) == len(ids):
+        return None
+    if not all(program_seeds.isdigit() for (_, program_seeds), _ in programs):
+        return None  # a program of several seeds, or one whose seeds are not recorded
+    return float(np.mean([seconds for _, seconds in programs])) * (len(ids) - len(programs))
+
+
 def _timed(group, timed: dict[tuple[str, int], float]) -> float | None:
     return timed.get((config_id(group.spec), len(group.seeds)))
 
@@ -175,8 +191,8 @@ def _to_run_label(group, env: str, recorded: set[str]) -> str:
 def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed) -> list[dict]:
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
     hours its recorded runs took (`group_wall` of each group's recorded runs), the groups still
-    to run (`_to_run_label`) and the hours they would take (`timed_seconds`, else
-    `wall_estimates`)."""
+    to run (`_to_run_label`) and the hours they would take (`seeds_left_seconds`, else
+    `timed_seconds`, else `wall_estimates`)."""
     by_env: dict[str, list] = {}
     for group in scale.groups:
         by_env.setdefault(group.spec.env, []).append(group)
@@ -184,10 +200,13 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, t
     for env, groups in by_env.items():
         done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
         to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
-        measured = [_timed(grp, timed) for grp in to_run]
+        apart = [seeds_left_seconds(grp, walls) for grp in to_run]
+        measured = [
+            _timed(grp, timed) if a is None else None for grp, a in zip(to_run, apart, strict=True)
+        ]
         estimates = [
-            m if m is not None else _estimate(grp, lines)
-            for grp, m in zip(to_run, measured, strict=True)
+            a if a is not None else m if m is not None else _estimate(grp, lines)
+            for grp, a, m in zip(to_run, apart, measured, strict=True)
         ]
         took = [group_wall([r for r in grp.run_ids() if r in walls], walls) for grp in groups]
         known = [e for e in estimates if e is not None]
