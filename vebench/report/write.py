@@ -237,12 +237,13 @@ def build(res: data.Results, source: str) -> Report:
             "and runs recorded (complete or diverged) of the plan's, hours_done, the training "
             "hours of the recorded runs, the groups still to run, a partly recorded one with "
             "the seeds it lacks (`vebench run SUITE --scale SCALE --out DIR` trains them, a "
-            "group's seeds together in one program), and est_hours, the "
-            "group hours they would take: for the `timed` groups their estimated training "
+            "group's seeds together in one program, or with `--seeds-apart` a seed at a "
+            "time), and est_hours, the group hours they would take: for a partly recorded "
+            "group whose recorded seeds were each trained alone, their programs' mean wall "
+            "per seed left; for the `timed` groups their estimated training "
             "time measured by `vebench time` (time_table_timed), for the others a line in H "
             "through the walls of the same method's recorded groups (on the devices and load "
-            "these ran on), for all but the `unestimated` groups (neither timed nor of a "
-            "method with two horizons recorded)",
+            "these ran on), for all but the `unestimated` groups (none of these applies)",
         )
     failed = res.runs[res.runs.status == "failed"]
     for _, row in failed.iterrows():
