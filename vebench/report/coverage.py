@@ -15,8 +15,9 @@ together in one program and records the missing ones; but where each of its reco
 trained in a program of its own (`--seeds-apart`, `--seeds N`), the seeds it lacks will be too,
 and each is estimated at the mean wall of those programs (`seeds_left_seconds`).
 
-The hours still to run are, for a group measured by `vebench time`, its estimated training
-time there (the median over its measurements; `timed` counts these groups), and otherwise
+The hours still to run are, for a group measured by `vebench time` (and not partly trained a
+seed at a time), its estimated training time there (its quietest measurement of the newest
+estimator, `timed_seconds`; `timed` counts these groups), and otherwise
 estimated from the recorded walls (`wall_estimates`): per method and setting (a group's spec
 without its H), a straight line in H through the walls of its recorded groups, which is how a
 group's cost grows (`vebench time-table`). A method with fewer than two recorded horizons has
