@@ -189,11 +189,24 @@ def _to_run_label(group, env: str, recorded: set[str]) -> str:
     return f"{label} (seed{'s' if len(left) > 1 else ''} {','.join(map(str, left))} left)"
 
 
+def _group_estimate(group, walls, timed, lines) -> tuple[float | None, bool]:
+    """The seconds `group`'s unrecorded runs would take and whether that figure is a `vebench
+    time` measurement: its seeds left at its one-seed programs' walls (`seeds_left_seconds`),
+    else the quietest newest measurement (`timed_seconds`), else the wall-time lines
+    (`wall_estimates`); (None, False) where none applies."""
+    apart = seeds_left_seconds(group, walls)
+    if apart is not None:
+        return apart, False
+    measured = _timed(group, timed)
+    if measured is not None:
+        return measured, True
+    return _estimate(group, lines), False
+
+
 def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed) -> list[dict]:
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
     hours its recorded runs took (`group_wall` of each group's recorded runs), the groups still
-    to run (`_to_run_label`) and the hours they would take (`seeds_left_seconds`, else
-    `timed_seconds`, else `wall_estimates`)."""
+    to run (`_to_run_label`) and the hours they would take (`_group_estimate`)."""
     by_env: dict[str, list] = {}
     for group in scale.groups:
         by_env.setdefault(group.spec.env, []).append(group)
@@ -201,14 +214,8 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, t
     for env, groups in by_env.items():
         done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
         to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
-        apart = [seeds_left_seconds(grp, walls) for grp in to_run]
-        measured = [
-            _timed(grp, timed) if a is None else None for grp, a in zip(to_run, apart, strict=True)
-        ]
-        estimates = [
-            a if a is not None else m if m is not None else _estimate(grp, lines)
-            for grp, a, m in zip(to_run, apart, measured, strict=True)
-        ]
+        estimated = [_group_estimate(grp, walls, timed, lines) for grp in to_run]
+        estimates = [seconds for seconds, _ in estimated]
         took = [group_wall([r for r in grp.run_ids() if r in walls], walls) for grp in groups]
         known = [e for e in estimates if e is not None]
         rows.append(
@@ -223,7 +230,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, t
                 "hours_done": round(sum(took) / 3600, 1),
                 "still_to_run": compact([_to_run_label(grp, env, recorded) for grp in to_run]),
                 "est_hours": round(sum(known) / 3600, 1) if known or not to_run else float("nan"),
-                "timed": sum(m is not None for m in measured),
+                "timed": sum(was_timed for _, was_timed in estimated),
                 "unestimated": len(estimates) - len(known),
             }
         )
