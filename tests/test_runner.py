@@ -142,6 +142,7 @@ def test_a_killed_group_resumes_from_its_checkpoint_with_the_numbers_of_an_unint
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "group 1: resumed from its checkpoint (1 intervals)" in again.stderr
+    assert again.stderr.count("s (this program's, resumed after interval 1)") == 2
     assert "interval 1/2" not in again.stderr.split("group 2/2")[0]  # not trained again
     runs = results.load_runs(out)
     assert sorted(runs.resumed_from_interval) == [0, 0, 1, 1]

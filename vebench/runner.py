@@ -282,7 +282,7 @@ def run_scale(
                 )
                 echo(
                     f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
-                    f"wall {row['wall_s']:.0f}s"
+                    f"wall {row['wall_s']:.0f}s{_resumed_note(row)}"
                 )
             for seed, who in outcome.elsewhere.items():
                 echo(f"  seed {seed}: {_claimed_by(who)} in a group of its own; left to it")
@@ -328,6 +328,13 @@ def _placement_line(pin: bool, slices: list[tuple[int, ...]]) -> str:
         )
 
     return f", pinned to cores {' | '.join(span(p) for p in slices)} (one slice each)"
+
+
+def _resumed_note(row: dict) -> str:
+    """After a run's wall: for a run resumed from a checkpoint, that the wall is only the last
+    program's (the intervals before the checkpoint were trained by an earlier one)."""
+    resumed = row.get("resumed_from_interval") or 0
+    return f" (this program's, resumed after interval {resumed})" if resumed else ""
 
 
 def _claimed_by(who: dict | None) -> str:
