@@ -271,8 +271,11 @@ def run_scale(
             summary.skipped += len(p.todo)
             total_left = len(p.todo)
         else:
+            wall_note = ""
             if outcome.resumed_from:
                 echo(f"  group {i}: resumed from its checkpoint ({outcome.resumed_from} intervals)")
+                # its runs' walls are this program's: the earlier intervals were trained before
+                wall_note = f" (this program's, resumed after interval {outcome.resumed_from})"
             for row in outcome.rows:
                 setattr(summary, row["status"], getattr(summary, row["status"]) + 1)
                 detail = (
@@ -282,7 +285,7 @@ def run_scale(
                 )
                 echo(
                     f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
-                    f"wall {row['wall_s']:.0f}s{_resumed_note(row)}"
+                    f"wall {row['wall_s']:.0f}s{wall_note}"
                 )
             for seed, who in outcome.elsewhere.items():
                 echo(f"  seed {seed}: {_claimed_by(who)} in a group of its own; left to it")
@@ -328,13 +331,6 @@ def _placement_line(pin: bool, slices: list[tuple[int, ...]]) -> str:
         )
 
     return f", pinned to cores {' | '.join(span(p) for p in slices)} (one slice each)"
-
-
-def _resumed_note(row: dict) -> str:
-    """After a run's wall: for a run resumed from a checkpoint, that the wall is only the last
-    program's (the intervals before the checkpoint were trained by an earlier one)."""
-    resumed = row.get("resumed_from_interval") or 0
-    return f" (this program's, resumed after interval {resumed})" if resumed else ""
 
 
 def _claimed_by(who: dict | None) -> str:
