@@ -81,13 +81,11 @@ def compact(labels: list[str]) -> str:
 def walls_of(runs: pd.DataFrame) -> dict[str, tuple[tuple[str, str], float]]:
     """run_id -> (its program, the seconds that program's training took), for the recorded runs.
     A program is named by its `data.PROGRAM` columns, which the runs trained together share.
-    The seconds are the program's wall, or for a run resumed from a checkpoint (whose wall is its
-    last program's) its last compile plus its phases summed over the programs
-    (`data.training_seconds`)."""
+    The seconds are its compile plus its training (`data.training_seconds`): the program's wall,
+    or for a run resumed from a checkpoint (whose wall is its last program's) its last compile
+    plus its phases summed over the programs."""
     ok = runs[runs.status.isin(RECORDED)]
-    resumed = ok.resumed_from_interval.fillna(0) > 0
-    phases = training_seconds(ok) + ok.compile_s.astype(float).fillna(0.0)
-    seconds = ok.wall_s.astype(float).where(~resumed, phases)
+    seconds = training_seconds(ok) + ok.compile_s.astype(float).fillna(0.0)
     programs = zip(*(ok[column].astype(str) for column in PROGRAM), strict=True)
     return {
         str(r): (program, float(s))
