@@ -142,10 +142,17 @@ def test_a_killed_group_resumes_from_its_checkpoint_with_the_numbers_of_an_unint
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "group 1: resumed from its checkpoint (1 intervals)" in again.stderr
-    assert again.stderr.count("s (this program's, resumed after interval 1)") == 2
     assert "interval 1/2" not in again.stderr.split("group 2/2")[0]  # not trained again
     runs = results.load_runs(out)
     assert sorted(runs.resumed_from_interval) == [0, 0, 1, 1]
+    # a resumed run's line: its wall is this program's, its training is over both programs
+    for run in runs[runs.resumed_from_interval == 1].itertuples():
+        trained = sum(getattr(run, c) for c in results.PHASE_COLUMNS if hasattr(run, c))
+        assert (
+            f"run {run.run_id} seed {run.seed}: complete, final return {run.final_return:.1f}, "
+            f"wall {run.wall_s:.0f}s (this program's, resumed after interval 1), "
+            f"training {trained:.0f}s over all its programs"
+        ) in again.stderr, again.stderr[-3000:]
     assert_same_results(out, ref)
     assert not list((out / ".work").glob("*"))  # checkpoints and claims cleared
 

@@ -46,6 +46,9 @@ RUN_COLUMNS_FIRST = (
     "final_return",
 )
 METRIC_COLUMNS = ("run_id", "env_step", "metric", "value")
+# A run's phases, each summed over the programs that trained it (a resumed run's restored from
+# its checkpoint); the split phases of `profile_phases` are parts of train_s and not listed.
+PHASE_COLUMNS = ("prefill_s", "train_s", "evaluate_s", "target_variance_s")
 PACKAGES = ("jax", "jaxlib", "brax", "flax", "optax")
 
 

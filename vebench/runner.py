@@ -271,11 +271,8 @@ def run_scale(
             summary.skipped += len(p.todo)
             total_left = len(p.todo)
         else:
-            wall_note = ""
             if outcome.resumed_from:
                 echo(f"  group {i}: resumed from its checkpoint ({outcome.resumed_from} intervals)")
-                # its runs' walls are this program's: the earlier intervals were trained before
-                wall_note = f" (this program's, resumed after interval {outcome.resumed_from})"
             for row in outcome.rows:
                 setattr(summary, row["status"], getattr(summary, row["status"]) + 1)
                 detail = (
@@ -285,7 +282,7 @@ def run_scale(
                 )
                 echo(
                     f"  run {row['run_id']} seed {row['seed']}: {row['status']}, {detail}, "
-                    f"wall {row['wall_s']:.0f}s{wall_note}"
+                    f"wall {row['wall_s']:.0f}s{_resumed_note(row, outcome.resumed_from)}"
                 )
             for seed, who in outcome.elsewhere.items():
                 echo(f"  seed {seed}: {_claimed_by(who)} in a group of its own; left to it")
@@ -338,6 +335,20 @@ def _claimed_by(who: dict | None) -> str:
     who = who or {}
     job = f" (Slurm job {who['slurm_job']})" if who.get("slurm_job") else ""
     return f"claimed by {who.get('host', '?')} pid {who.get('pid', '?')}{job}"
+
+
+def _resumed_note(row: dict, resumed_from: int) -> str:
+    """'' for a run trained in one program; for one resumed after interval `resumed_from`,
+    that its wall is this program's and, unless it failed, the seconds it trained over all
+    its programs (its phases, `results.PHASE_COLUMNS`: the time after the last checkpoint
+    before a stop is lost, so a little short of the walls' sum)."""
+    if not resumed_from:
+        return ""
+    note = f" (this program's, resumed after interval {resumed_from})"
+    if row["status"] == "failed":
+        return note
+    trained = sum(float(row.get(c) or 0.0) for c in results.PHASE_COLUMNS)
+    return f"{note}, training {trained:.0f}s over all its programs"
 
 
 def _run_parallel(

@@ -52,9 +52,7 @@ OPTIONAL_COLUMNS = {
 # The columns that name the program that trained a run: the runs of one vmapped program share
 # them (a group trained a seed at a time with `--seeds` is one program per seed).
 PROGRAM = ["started_at", "program_seeds"]
-# A run's phases, each summed over the programs that trained it (a resumed run's restored from
-# its checkpoint); the split phases of `profile_phases` are parts of train_s and not listed.
-PHASES = ("prefill_s", "train_s", "evaluate_s", "target_variance_s")
+PHASES = results.PHASE_COLUMNS
 # The figure rows of the paper, in its order: (expansion, model, label).
 METHOD_ROWS = (
     ("critic", "oracle", "CE oracle"),
