@@ -1063,6 +1063,61 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     assert (row["timed"], row["unestimated"]) == (1, 0)
 
 
+def test_a_timed_groups_hours_are_its_measurement_times_its_methods_wall_over_measurement(
+    tmp_path,
+):
+    """Retrace's groups at H = 1 and 2 took programs of 100 s and 230 s where `vebench time`
+    measured 200 s and 400 s: its scale is the median of 0.5 and 0.575, 0.5375, and its groups
+    still to run, measured at 1000 s (H = 4) and 2000 s (H = 8), are estimated at 537.5 s and
+    1075 s. Plain SAC, measured at 300 s with no recorded group, keeps its measurement; so does
+    Retrace where only one of its groups is both recorded and measured (one ratio: no scale)."""
+    text = COVERAGE_SUITE.replace("horizon = [0, 1, 2]", "horizon = [0, 1, 2, 4, 8]")
+    plan, by_label, tags = cover_plan(tmp_path, text)
+    store = tmp_path / "store"
+    for h, wall in ((1, 100.0), (2, 230.0)):
+        spec = by_label[f"sac-retrace H={h} P=1"].spec
+        add_group(store, spec, lambda s: 5.0, wall_s=wall, tags=tags, seeds=(0, 1))
+    res = data.load(store)
+    walls = coverage.walls_of(res.runs)
+    measured = {"sac H=0 P=1": 300.0, **{f"sac-retrace H={h} P=1": 200.0 * h for h in (1, 2)}}
+    measured |= {"sac-retrace H=4 P=1": 1000.0, "sac-retrace H=8 P=1": 2000.0}
+
+    def timings_of(labels):
+        groups = [by_label[label] for label in labels]
+        return pd.DataFrame(
+            {
+                "config_id": [timing.config_id(g.spec) for g in groups],
+                "program_seeds": [",".join(map(str, g.seeds)) for g in groups],
+                "train_s": [measured[label] for label in labels],
+                "host_load": [1.0] * len(groups),
+                "host_cores": [2] * len(groups),
+                "timings_file": ["a.csv"] * len(groups),
+            }
+        )
+
+    timed = coverage.timed_seconds(timings_of(list(measured)))
+    scales = coverage.timed_scales(plan.groups, walls, timed)
+    retrace = coverage.method_key(by_label["sac-retrace H=4 P=1"])
+    assert scales == {retrace: pytest.approx(0.5375)}
+    estimate = {
+        label: coverage._group_estimate(by_label[label], walls, timed, scales, {})
+        for label in ("sac H=0 P=1", "sac-retrace H=4 P=1", "sac-retrace H=8 P=1")
+    }
+    assert estimate == {
+        "sac H=0 P=1": (300.0, True),
+        "sac-retrace H=4 P=1": (pytest.approx(537.5), True),
+        "sac-retrace H=8 P=1": (pytest.approx(1075.0), True),
+    }
+    (row,) = coverage.coverage(res.runs, timings_of(list(measured)))[0].to_dict("records")
+    assert row["est_hours"] == round((300.0 + 537.5 + 1075.0) / 3600, 1)  # 0.5, not 0.9
+    assert (row["timed"], row["unestimated"]) == (3, 0)
+    without_h2 = [label for label in measured if label != "sac-retrace H=2 P=1"]
+    timed = coverage.timed_seconds(timings_of(without_h2))
+    assert coverage.timed_scales(plan.groups, walls, timed) == {}
+    (row,) = coverage.coverage(res.runs, timings_of(without_h2))[0].to_dict("records")
+    assert row["est_hours"] == round((300.0 + 1000.0 + 2000.0) / 3600, 1)  # 0.9
+
+
 def test_the_seeds_a_group_trained_apart_lacks_are_estimated_at_its_one_seed_programs(tmp_path):
     """Three seeds a group. Retrace H=1 trained a seed at a time (`--seeds-apart`): seeds 0 and 1
     in programs of 60 s and 70 s, seed 2 left: 65 s, its seeds' mean, and not the 900 s that

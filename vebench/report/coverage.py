@@ -17,7 +17,11 @@ and each is estimated at the mean wall of those programs (`seeds_left_seconds`).
 
 The hours still to run are, for a group measured by `vebench time` (and not partly trained a
 seed at a time), its estimated training time there (its quietest measurement of the newest
-estimator, `timed_seconds`; `timed` counts these groups), and otherwise
+estimator, `timed_seconds`; `timed` counts these groups), scaled by what its method's
+measurements were worth where they can be checked (`timed_scales`: the median ratio of
+recorded wall to measurement over the method's groups that have both, where two or more have;
+a measurement taken on a loaded host or a slower one overstates, and one of a vmapped group
+understates a group trained a seed at a time), and otherwise
 estimated from the recorded walls (`wall_estimates`): per method and setting (a group's spec
 without its H), a straight line in H through the walls of its recorded groups, which is how a
 group's cost grows (`vebench time-table`). A method with fewer than two recorded horizons has
@@ -149,6 +153,24 @@ def timed_seconds(timings: pd.DataFrame | None) -> dict[tuple[str, int], float]:
     }
 
 
+def timed_scales(groups, walls, timed: dict[tuple[str, int], float]) -> dict[RunSpec, float]:
+    """Per method and setting (`method_key`): the median over its groups that are recorded
+    whole and measured by `vebench time` (`timed_seconds`) of the group's wall (`group_wall`)
+    over its measurement, where it has two or more such groups (one ratio is too noisy a
+    scale). groups: seed groups of the plans; walls: `walls_of` the runs."""
+    ratios: dict[RunSpec, dict[tuple[str, ...], float]] = {}
+    for group in groups:  # keyed by run ids: suites sharing runs share groups
+        ids, measured = group.run_ids(), _timed(group, timed)
+        if measured and all(r in walls for r in ids):
+            by_group = ratios.setdefault(method_key(group), {})
+            by_group[tuple(ids)] = group_wall(ids, walls) / measured
+    return {
+        key: float(np.median(list(by_group.values())))
+        for key, by_group in ratios.items()
+        if len(by_group) >= 2
+    }
+
+
 def seeds_left_seconds(group, walls) -> float | None:
     """Seconds the seeds a partly recorded group lacks would take where every recorded seed of
     it was trained in a program of its own: the mean of those programs' walls, times the seeds
@@ -187,21 +209,22 @@ def _to_run_label(group, env: str, recorded: set[str]) -> str:
     return f"{label} (seed{'s' if len(left) > 1 else ''} {','.join(map(str, left))} left)"
 
 
-def _group_estimate(group, walls, timed, lines) -> tuple[float | None, bool]:
+def _group_estimate(group, walls, timed, scales, lines) -> tuple[float | None, bool]:
     """The seconds `group`'s unrecorded runs would take and whether that figure is a `vebench
     time` measurement: its seeds left at its one-seed programs' walls (`seeds_left_seconds`),
-    else the quietest newest measurement (`timed_seconds`), else the wall-time lines
-    (`wall_estimates`); (None, False) where none applies."""
+    else the quietest newest measurement (`timed_seconds`) times its method's scale
+    (`timed_scales`, 1 without one), else the wall-time lines (`wall_estimates`); (None,
+    False) where none applies."""
     apart = seeds_left_seconds(group, walls)
     if apart is not None:
         return apart, False
     measured = _timed(group, timed)
     if measured is not None:
-        return measured, True
+        return measured * scales.get(method_key(group), 1.0), True
     return _estimate(group, lines), False
 
 
-def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed) -> list[dict]:
+def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed, scales):
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
     hours its recorded runs took (`group_wall` of each group's recorded runs), the groups still
     to run (`_to_run_label`) and the hours they would take (`_group_estimate`)."""
@@ -212,7 +235,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, t
     for env, groups in by_env.items():
         done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
         to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
-        estimated = [_group_estimate(grp, walls, timed, lines) for grp in to_run]
+        estimated = [_group_estimate(grp, walls, timed, scales, lines) for grp in to_run]
         estimates = [seconds for seconds, _ in estimated]
         took = [group_wall([r for r in grp.run_ids() if r in walls], walls) for grp in groups]
         known = [e for e in estimates if e is not None]
@@ -277,12 +300,14 @@ def coverage(
             if _shares_runs(scale, recorded):
                 plans.append((name, scale_name, scale))
     walls = walls_of(runs)
-    lines = wall_estimates([g for _, _, scale in plans for g in scale.groups], walls)
+    groups = [g for _, _, scale in plans for g in scale.groups]
+    lines = wall_estimates(groups, walls)
     timed = timed_seconds(timings)
+    scales = timed_scales(groups, walls, timed)
     rows = [
         row
         for name, sc, scale in plans
-        for row in _rows(name, sc, scale, recorded, walls, lines, timed)
+        for row in _rows(name, sc, scale, recorded, walls, lines, timed, scales)
     ]
     frame = pd.DataFrame(rows, columns=COLUMNS)
     return frame.sort_values(["suite", "scale"], kind="stable", ignore_index=True), notes

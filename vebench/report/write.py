@@ -241,7 +241,10 @@ def build(res: data.Results, source: str) -> Report:
             "time), and est_hours, the group hours they would take: for a partly recorded "
             "group whose recorded seeds were each trained alone, their programs' mean wall "
             "per seed left; for the `timed` groups their estimated training "
-            "time measured by `vebench time` (time_table_timed), for the others a line in H "
+            "time measured by `vebench time` (time_table_timed) times their method's median "
+            "ratio of recorded wall to measurement where two or more of its groups have both "
+            "(the level of the recorded runs, the shape in H of the measurement), for the "
+            "others a line in H "
             "through the walls of the same method's recorded groups (on the devices and load "
             "these ran on), for all but the `unestimated` groups (none of these applies)",
         )
