@@ -19,9 +19,9 @@ The hours still to run are, for a group measured by `vebench time` (and not part
 seed at a time), its estimated training time there (its quietest measurement of the newest
 estimator, `timed_seconds`; `timed` counts these groups), scaled by what its method's
 measurements were worth where they can be checked (`timed_scales`: the median ratio of
-recorded wall to measurement over the method's groups that have both, where two or more have;
-a measurement taken on a loaded host or a slower one overstates, and one of a vmapped group
-understates a group trained a seed at a time), and otherwise
+recorded wall to measurement over the method's groups that have both, where two or more have:
+a measurement says what its host, its load and its program's shape, the seeds vmapped together
+or trained apart, made of the group, and the recorded runs may have had others), and otherwise
 estimated from the recorded walls (`wall_estimates`): per method and setting (a group's spec
 without its H), a straight line in H through the walls of its recorded groups, which is how a
 group's cost grows (`vebench time-table`). A method with fewer than two recorded horizons has
