@@ -52,7 +52,6 @@ OPTIONAL_COLUMNS = {
 # The columns that name the program that trained a run: the runs of one vmapped program share
 # them (a group trained a seed at a time with `--seeds` is one program per seed).
 PROGRAM = ["started_at", "program_seeds"]
-PHASES = results.PHASE_COLUMNS
 # The figure rows of the paper, in its order: (expansion, model, label).
 METHOD_ROWS = (
     ("critic", "oracle", "CE oracle"),
@@ -291,7 +290,8 @@ def training_seconds(runs: pd.DataFrame) -> pd.Series:
     phases summed over all its programs (the time after the last checkpoint before a stop is
     lost, so a little short)."""
     wall = runs.wall_s.astype(float) - runs.compile_s.astype(float).fillna(0.0)
-    phases = sum((runs[p].astype(float).fillna(0.0) for p in PHASES if p in runs), start=0.0)
+    columns = [p for p in results.PHASE_COLUMNS if p in runs]
+    phases = sum((runs[p].astype(float).fillna(0.0) for p in columns), start=0.0)
     resumed = runs.resumed_from_interval.fillna(0).astype(float) > 0
     return wall.where(~resumed, phases)
 
