@@ -1083,17 +1083,10 @@ def test_a_timed_groups_hours_are_its_measurement_times_its_methods_wall_over_me
     measured |= {"sac-retrace H=4 P=1": 1000.0, "sac-retrace H=8 P=1": 2000.0}
 
     def timings_of(labels):
-        groups = [by_label[label] for label in labels]
-        return pd.DataFrame(
-            {
-                "config_id": [timing.config_id(g.spec) for g in groups],
-                "program_seeds": [",".join(map(str, g.seeds)) for g in groups],
-                "train_s": [measured[label] for label in labels],
-                "host_load": [1.0] * len(groups),
-                "host_cores": [2] * len(groups),
-                "timings_file": ["a.csv"] * len(groups),
-            }
-        )
+        root = tmp_path / f"timed-{len(labels)}"
+        seconds = {by_label[label].spec: measured[label] for label in labels}
+        write_timings(root, seconds, host_load=1.0, seeds=by_label[labels[0]].seeds)
+        return data.timed_configurations(root, res.runs)
 
     timed = coverage.timed_seconds(timings_of(list(measured)))
     scales = coverage.timed_scales(plan.groups, walls, timed)

@@ -32,6 +32,7 @@ another method.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 
 import numpy as np
@@ -116,18 +117,27 @@ def method_key(group) -> RunSpec:
     return dataclasses.replace(group.spec, horizon=-1)
 
 
+def recorded_whole(groups, walls):
+    """(group, its `group_wall`) for each of `groups` every run of which has a wall in `walls`
+    (`walls_of`), once per set of runs (suites that share runs, as model-accuracy shares
+    diminishing-horizon's, share groups)."""
+    seen = set()
+    for group in groups:
+        ids = tuple(group.run_ids())
+        if ids not in seen and all(r in walls for r in ids):
+            seen.add(ids)
+            yield group, group_wall(ids, walls)
+
+
 def wall_estimates(groups, walls: dict) -> dict[RunSpec, tuple[float, float]]:
     """Per method and setting (`method_key`): (a, b) of the least-squares line wall = a + b H
     through its recorded groups' walls, where it has two or more horizons.
 
     groups: seed groups of the plans. walls: `walls_of` the runs. A group counts when every one
-    of its runs has a wall; its wall is `group_wall`."""
+    of its runs has a wall (`recorded_whole`)."""
     points: dict[RunSpec, dict[int, float]] = {}
-    for group in groups:
-        ids = group.run_ids()
-        if not all(r in walls for r in ids):
-            continue
-        points.setdefault(method_key(group), {})[group.spec.horizon] = group_wall(ids, walls)
+    for group, wall in recorded_whole(groups, walls):
+        points.setdefault(method_key(group), {})[group.spec.horizon] = wall
     lines = {}
     for key, by_h in points.items():
         if len(by_h) >= 2:
@@ -158,17 +168,12 @@ def timed_scales(groups, walls, timed: dict[tuple[str, int], float]) -> dict[Run
     whole and measured by `vebench time` (`timed_seconds`) of the group's wall (`group_wall`)
     over its measurement, where it has two or more such groups (one ratio is too noisy a
     scale). groups: seed groups of the plans; walls: `walls_of` the runs."""
-    ratios: dict[RunSpec, dict[tuple[str, ...], float]] = {}
-    for group in groups:  # keyed by run ids: suites sharing runs share groups
-        ids, measured = group.run_ids(), _timed(group, timed)
-        if measured and all(r in walls for r in ids):
-            by_group = ratios.setdefault(method_key(group), {})
-            by_group[tuple(ids)] = group_wall(ids, walls) / measured
-    return {
-        key: float(np.median(list(by_group.values())))
-        for key, by_group in ratios.items()
-        if len(by_group) >= 2
-    }
+    ratios: dict[RunSpec, list[float]] = {}
+    for group, wall in recorded_whole(groups, walls):
+        measured = _timed(group, timed)
+        if measured:
+            ratios.setdefault(method_key(group), []).append(wall / measured)
+    return {key: float(np.median(r)) for key, r in ratios.items() if len(r) >= 2}
 
 
 def seeds_left_seconds(group, walls) -> float | None:
@@ -224,10 +229,11 @@ def _group_estimate(group, walls, timed, scales, lines) -> tuple[float | None, b
     return _estimate(group, lines), False
 
 
-def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, timed, scales):
+def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, estimate) -> list[dict]:
     """Per environment of `scale`'s plan: its seed groups and runs, how many are recorded, the
     hours its recorded runs took (`group_wall` of each group's recorded runs), the groups still
-    to run (`_to_run_label`) and the hours they would take (`_group_estimate`)."""
+    to run (`_to_run_label`) and the hours they would take (`estimate`: `_group_estimate` with
+    its tables bound)."""
     by_env: dict[str, list] = {}
     for group in scale.groups:
         by_env.setdefault(group.spec.env, []).append(group)
@@ -235,7 +241,7 @@ def _rows(name: str, scale_name: str, scale, recorded: set[str], walls, lines, t
     for env, groups in by_env.items():
         done = {grp: sum(r in recorded for r in grp.run_ids()) for grp in groups}
         to_run = [grp for grp in groups if done[grp] < len(grp.seeds)]
-        estimated = [_group_estimate(grp, walls, timed, scales, lines) for grp in to_run]
+        estimated = [estimate(grp) for grp in to_run]
         estimates = [seconds for seconds, _ in estimated]
         took = [group_wall([r for r in grp.run_ids() if r in walls], walls) for grp in groups]
         known = [e for e in estimates if e is not None]
@@ -304,10 +310,13 @@ def coverage(
     lines = wall_estimates(groups, walls)
     timed = timed_seconds(timings)
     scales = timed_scales(groups, walls, timed)
+    estimate = functools.partial(
+        _group_estimate, walls=walls, timed=timed, scales=scales, lines=lines
+    )
     rows = [
         row
         for name, sc, scale in plans
-        for row in _rows(name, sc, scale, recorded, walls, lines, timed, scales)
+        for row in _rows(name, sc, scale, recorded, walls, estimate)
     ]
     frame = pd.DataFrame(rows, columns=COLUMNS)
     return frame.sort_values(["suite", "scale"], kind="stable", ignore_index=True), notes
