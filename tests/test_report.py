@@ -1047,17 +1047,15 @@ def test_coverage_estimates_the_hours_still_to_run_by_a_line_in_h(tmp_path):
     # load 1 of 2 cores (not 600 s at load 8, nor 2880 s at load 3, nor the median); a
     # measurement of another seed count (5 s, at load 0) is another program.
     sac = by_label["sac H=0 P=1"]
-    seeds = ",".join(map(str, sac.seeds))
-    timings = pd.DataFrame(
-        {
-            "config_id": [timing.config_id(sac.spec)] * 4,
-            "program_seeds": [seeds, seeds, seeds, "0"],
-            "train_s": [600.0, 1440.0, 2880.0, 5.0],
-            "host_load": [8.0, 1.0, 3.0, 0.0],
-            "host_cores": [2, 2, 2, 2],
-            "timings_file": ["a.csv", "b.csv", "c.csv", "d.csv"],
-        }
-    )
+    timed = tmp_path / "timed"
+    for name, train_s, load, seeds in (
+        ("a", 600.0, 8.0, sac.seeds),
+        ("b", 1440.0, 1.0, sac.seeds),
+        ("c", 2880.0, 3.0, sac.seeds),
+        ("d", 5.0, 0.0, (0,)),
+    ):
+        write_timings(timed, {sac.spec: train_s}, host_load=load, name=name, seeds=seeds)
+    timings = data.timed_configurations(timed, pd.DataFrame())  # these runs have no settings
     (row,) = coverage.coverage(runs, timings)[0].to_dict("records")
     assert row["est_hours"] == round((1000.0 + 1440.0) / 3600, 1)  # 0.7
     assert (row["timed"], row["unestimated"]) == (1, 0)
@@ -1128,17 +1126,10 @@ def test_the_seeds_a_group_trained_apart_lacks_are_estimated_at_its_one_seed_pro
     assert coverage.seeds_left_seconds(retrace1, walls) == 65.0
     assert coverage.seeds_left_seconds(retrace2, walls) is None
     assert coverage.seeds_left_seconds(by_label["sac H=0 P=1"], walls) is None
-    whole = ",".join(map(str, retrace1.seeds))
-    timings = pd.DataFrame(
-        {
-            "config_id": [timing.config_id(retrace1.spec), timing.config_id(retrace2.spec)],
-            "program_seeds": [whole, whole],
-            "train_s": [900.0, 400.0],
-            "host_load": [1.0, 1.0],
-            "host_cores": [2, 2],
-            "timings_file": ["a.csv", "a.csv"],
-        }
-    )
+    timed = tmp_path / "timed"
+    measured = {retrace1.spec: 900.0, retrace2.spec: 400.0}
+    write_timings(timed, measured, host_load=1.0, seeds=retrace1.seeds)
+    timings = data.timed_configurations(timed, res.runs)
     (row,) = coverage.coverage(res.runs, timings)[0].to_dict("records")
     assert row["still_to_run"] == "sac H=0 P=1; sac-retrace H=1,2 P=1 (seed 2 left)"
     assert row["est_hours"] == round((65.0 + 400.0) / 3600, 1)  # 0.1, not (900 + 400) s: 0.4
