@@ -115,13 +115,14 @@ def test_kill_resume_and_partial_groups_equal_an_uninterrupted_run(tiny, referen
     assert_same_results(part, ref)
 
 
-def test_a_killed_group_resumes_from_its_checkpoint_with_the_numbers_of_an_uninterrupted_run(
+def test_a_killed_group_resumes_from_its_parked_checkpoint_with_the_numbers_of_an_uninterrupted_run(
     tiny, reference, tmp_path
 ):
     """SIGKILL once the first group's checkpoint after interval 1 is saved (`vebench status`,
-    the runner stopped, says so): the same command resumes that group from it (interval 1 is
-    not trained again) and the store equals the uninterrupted run's, bit for bit (wall times
-    aside)."""
+    the runner stopped, says so), `vebench park` and the machine-local DIR/.work deleted (a
+    clone of a commit of the store): the same command resumes that group from the parked
+    checkpoint (interval 1 is not trained again), the store equals the uninterrupted run's,
+    bit for bit (wall times aside), and the parked checkpoint is gone."""
     (ref, cache), out = reference, tmp_path / "out"
     cmd = vebench_run(tiny, out, cache, "--checkpoint-every", "1")
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -139,6 +140,20 @@ def test_a_killed_group_resumes_from_its_checkpoint_with_the_numbers_of_an_unint
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not list((out / "runs").glob("*.json"))
+    # Parked (DIR/checkpoints, committed) and the machine-local DIR/.work lost, as on a clone
+    parked = CliRunner().invoke(app, ["park", str(out)])
+    assert parked.exit_code == 0, parked.output
+    key = group_key(first)
+    assert parked.output.startswith(
+        f"parked {first.label} ({key}): checkpoint after interval 1, "
+    ), parked.output
+    assert parked.output.endswith("1 parked now, 1 in " + str(out / "checkpoints") + "\n")
+    assert checkpoint.saved_intervals(out / "checkpoints" / key / "checkpoint") == 1
+    again_parked = CliRunner().invoke(app, ["park", str(out)])  # nothing newer to park
+    assert again_parked.output == f"0 parked now, 1 in {out / 'checkpoints'}\n"
+    shutil.rmtree(out / ".work")
+    waiting = CliRunner().invoke(app, ["status", str(out)]).output
+    assert f"  parked: {first.label}: checkpoint after interval 1, parked " in waiting, waiting
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "group 1: resumed from its checkpoint (1 intervals)" in again.stderr
@@ -155,6 +170,7 @@ def test_a_killed_group_resumes_from_its_checkpoint_with_the_numbers_of_an_unint
         ) in again.stderr, again.stderr[-3000:]
     assert_same_results(out, ref)
     assert not list((out / ".work").glob("*"))  # checkpoints and claims cleared
+    assert not list((out / "checkpoints").glob("*"))  # and the parked one, its group recorded
 
 
 def start_until_staged(cmd: list[str], out: Path) -> tuple[subprocess.Popen, list[str]]:

@@ -665,13 +665,60 @@ def status_cli(
 ) -> None:
     """Per suite and scale, the runs complete / diverged / running / queued / failed / missing
     in RESULTS_DIR: from the store, the group claims of live writers and, for Slurm jobs it
-    submitted, the scheduler (job id and log of each failed job)."""
+    submitted, the scheduler (job id and log of each failed job); then the parked checkpoints
+    (`vebench park`) of groups not yet recorded."""
     _results_dir(results_dir)
-    from vebench import results, status
+    from vebench import parking, results, status
 
     statuses, note = status.store_status(results_dir)
     damaged = len(results.read_store(results_dir).damaged)
     typer.echo(status.format_status(results_dir, statuses, note, damaged))
+    for line in parking.waiting(results_dir):
+        typer.echo(line)
+
+
+@app.command("park")
+def park_cli(
+    results_dir: Annotated[Path, typer.Argument(help="results store")],
+) -> None:
+    """Copy the newest mid-run checkpoint of every unfinished group of RESULTS_DIR into
+    RESULTS_DIR/checkpoints/, which is not machine-local scratch: commit it, and `vebench run`
+    on a clone resumes those groups instead of starting over. Removes the parked checkpoints
+    of groups now recorded."""
+    _results_dir(results_dir)
+    check_output(results_dir, "RESULTS_DIR")
+    from vebench import parking
+
+    try:
+        parked, removed = parking.park(results_dir)
+    except OSError as exc:
+        write_failed(exc)
+    for p in parked:
+        typer.echo(p.line("parked"))
+    for label in removed:
+        typer.echo(f"removed the parked checkpoint of {label}: its runs are recorded")
+    kept = sorted((results_dir / parking.PARKED).glob("[!.]*"))
+    typer.echo(f"{len(parked)} parked now, {len(kept)} in {results_dir / parking.PARKED}")
+
+
+@app.command("unpark")
+def unpark_cli(
+    results_dir: Annotated[Path, typer.Argument(help="results store")],
+) -> None:
+    """Copy the parked checkpoints of RESULTS_DIR/checkpoints/ into its machine-local
+    RESULTS_DIR/.work/ where they are newer than the checkpoint there. `vebench run` does this
+    itself; this is for a run of a vebench version from before parking, or by hand."""
+    _results_dir(results_dir)
+    check_output(results_dir, "RESULTS_DIR")
+    from vebench import parking
+
+    try:
+        restored = parking.unpark(results_dir)
+    except OSError as exc:
+        write_failed(exc)
+    for p in restored:
+        typer.echo(p.line("unparked"))
+    typer.echo(f"{len(restored)} checkpoints copied into {results_dir / '.work'}")
 
 
 @app.command("verify")

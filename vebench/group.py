@@ -14,7 +14,10 @@ rewritten), appends them to the consolidated tables, and clears its scratch spac
 Everything of a group in flight lives in DIR/.work/<key>/ (`vebench.locks.group_dir`):
 `claim` (the lock and its holder), `staging/` (a store of the group's runs as they are
 written), `checkpoint/` (the newest training state, orbax), `group.json` (what the group is
-and which runs it records) and `slurm.json` (the job that was submitted for it, if any).
+and which runs it records) and `slurm.json` (the job that was submitted for it, if any). A
+checkpoint parked in DIR/checkpoints/<key>/ (`vebench.parking`, carried by a commit from
+another machine) is copied into it first where it is newer, and removed once the group is
+recorded.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import shutil
 from collections.abc import Callable
 from pathlib import Path
 
-from vebench import checkpoint, locks, results
+from vebench import checkpoint, locks, parking, results
 from vebench.suite import SeedGroup
 
 DONE = ("complete", "diverged")
@@ -134,6 +137,7 @@ def train_group(
     if outcome.state == "already done" or all(r["status"] in DONE for r in outcome.rows):
         # Safe once the claim has ended: a writer that claims the group now finds it done.
         shutil.rmtree(locks.group_dir(out, key), ignore_errors=True)
+        parking.discard(out, key)
     return outcome
 
 
@@ -145,6 +149,7 @@ def _train_claimed(group, out, tags, on_interval, every, work: Path, todo) -> Ou
 
     staging = work / "staging"
     shutil.rmtree(staging, ignore_errors=True)  # a dead holder's partial writes
+    parking.unpark_group(out, work.name)  # a checkpoint parked on another machine, if newer
     ckpt = checkpoint.TrainCheckpoint(work / checkpoint.CHECKPOINT_DIR, every, fingerprint(group))
     with checkpoint.active(ckpt):
         rows = train_and_record(group.spec, list(group.seeds), staging, on_interval, tags, ckpt)

@@ -7,6 +7,7 @@ Layout of a results directory DIR:
     DIR/runs.csv, DIR/metrics.csv   the consolidated tables, appended as runs finish
                                 (`vebench.tables`; any number of writers, see `vebench.locks`)
     DIR/.work/<group>/          a seed group's claim, staging, checkpoint and Slurm job record
+    DIR/checkpoints/<group>/    its checkpoint parked for a clone to resume (`vebench.parking`)
 
 Every file is written to a temporary name and renamed into place (atomic on POSIX), and a run's
 metrics are written before its row, so a run is complete exactly when its row exists. A crash or
