@@ -81,7 +81,7 @@ def test_a_recorded_groups_parked_checkpoint_is_removed_and_status_lists_the_res
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["open"]
     status = CliRunner().invoke(app, ["status", str(out)])
     assert status.exit_code == 0, status.output
-    assert "  parked: group open: checkpoint after interval 2, parked " in status.output
+    assert "  parked: group open (seeds 0): checkpoint after interval 2, parked " in status.output
     assert "group done" not in status.output
 
 

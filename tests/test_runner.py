@@ -153,7 +153,8 @@ def test_a_killed_group_resumes_from_its_parked_checkpoint_with_the_numbers_of_a
     assert again_parked.output == f"0 parked now, 1 in {out / 'checkpoints'}\n"
     shutil.rmtree(out / ".work")
     waiting = CliRunner().invoke(app, ["status", str(out)]).output
-    assert f"  parked: {first.label}: checkpoint after interval 1, parked " in waiting, waiting
+    seeds = ", ".join(map(str, first.seeds))
+    assert f"  parked: {first.label} (seeds {seeds}): checkpoint after interval 1, " in waiting
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "group 1: resumed from its checkpoint (1 intervals)" in again.stderr

@@ -271,6 +271,7 @@ def test_status_sees_a_group_run_with_other_seeds_by_its_runs(
     key in DIR/.work): its claim makes that run running and leaves the other missing; a Slurm
     job of the one-seed group makes it queued."""
     import dataclasses
+    import shutil
 
     from vebench import slurm, status
     from vebench.group import describe, group_key
@@ -284,8 +285,23 @@ def test_status_sees_a_group_run_with_other_seeds_by_its_runs(
         (st,), _ = status.store_status(out)
         assert st.counts["running"] == 1 and st.counts["missing"] == 1, st.counts
         (line,) = st.details
-        assert line.startswith(f"  running: {g2.label}: {os.uname().nodename} pid {os.getpid()} ")
+        here = f"{os.uname().nodename} pid {os.getpid()} "
+        assert line.startswith(f"  running: {g2.label} (seeds {g2.seeds[1]}): {here}")
         assert line.endswith(", no checkpoint yet")
+        # and the other seed as a group of its own: a line per claim, each naming its seeds
+        other = dataclasses.replace(g2, seeds=g2.seeds[:1])
+        with locks.claim_group(out, group_key(other)):
+            results.atomic_write(
+                locks.group_dir(out, group_key(other)) / "group.json",
+                json.dumps(describe(other, {"scale": "smoke"})),
+            )
+            (st,), _ = status.store_status(out)
+            assert st.counts["running"] == 2 and st.counts["missing"] == 0, st.counts
+            assert [d.split(": ")[1] for d in st.details] == [
+                f"{g2.label} (seeds {g2.seeds[0]})",
+                f"{g2.label} (seeds {g2.seeds[1]})",
+            ], st.details
+        shutil.rmtree(locks.group_dir(out, group_key(other)))
     record = {"job_id": "8_0", "stderr": "/logs/8_0.err", "suite": "tiny", "scale": "smoke"}
     record["run_ids"] = one.run_ids()
     results.atomic_write(work / "slurm.json", json.dumps(record))

@@ -165,8 +165,10 @@ def waiting(out: Path) -> list[str]:
         record = read_record(target)
         if record is None or _is_done(out, record["run_ids"]):
             continue
+        seeds = ", ".join(map(str, record.get("seeds", [])))
         lines.append(
-            f"  parked: {record['label']}: checkpoint after interval {record['intervals']}, "
+            f"  parked: {record['label']} (seeds {seeds}): checkpoint after interval "
+            f"{record['intervals']}, "
             f"parked {record['parked_at']} on {record['host_cpu']} (vebench run resumes it)"
         )
     return lines

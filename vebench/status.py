@@ -110,6 +110,22 @@ def _where_running(out: Path, holder: dict, intervals: int) -> str:
     return text
 
 
+def _running_lines(out: Path, group, holders: dict, holder, job_text: str) -> list[str]:
+    """A line per claim training runs of `group` (a group run a seed at a time,
+    `--seeds-apart`, has a claim per seed: its line names its seeds), else one for its job."""
+    suffix = f"; {job_text}" if job_text else ""
+    if not holders:
+        where = _where_running(out, holder or {}, group.spec.evals)
+        return [f"  running: {group.label}: {where}{suffix}"]
+    lines = []
+    for run_holder, seeds in holders.values():
+        listed = ", ".join(map(str, seeds))
+        part = "" if tuple(seeds) == tuple(group.seeds) else f" (seeds {listed})"
+        where = _where_running(out, run_holder, group.spec.evals)
+        lines.append(f"  running: {group.label}{part}: {where}{suffix}")
+    return lines
+
+
 def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
     """The status of every suite and scale found in store `out`, and a note on the scheduler."""
     from vebench import slurm
@@ -144,7 +160,8 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
             group_job = jobs_by_key.get(key)
             holder = job = state = None
             group_counts = dict.fromkeys(STATES, 0)
-            for rid in g.run_ids():
+            holders: dict[str, tuple[dict, list[int]]] = {}  # claim -> (holder, its seeds)
+            for seed, rid in zip(g.seeds, g.run_ids(), strict=True):
                 row = store.rows.get(rid)
                 run_holder = run_holders.get(rid) or group_holder
                 run_job = _current_job(run_jobs.get(rid, []), states) or group_job
@@ -156,6 +173,9 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
                     s = row["status"]
                 elif run_holder is not None or run_state == "RUNNING":
                     s = "running"
+                    if run_holder is not None:
+                        claim = str(run_holder.get("key", run_holder.get("pid")))
+                        holders.setdefault(claim, (run_holder, []))[1].append(seed)
                 elif run_state in slurm.ACTIVE:
                     s = "queued"
                 elif (row is not None and row["status"] == "failed") or (
@@ -169,8 +189,7 @@ def store_status(out: Path) -> tuple[list[ScaleStatus], str]:
                 counts[s] += n
             job_text = f"Slurm job {job['job_id']} {state or 'state unknown'}" if job else ""
             if group_counts["running"]:
-                where = _where_running(out, holder or {}, g.spec.evals)
-                details.append(f"  running: {g.label}: {where}" + (f"; {job_text}" if job else ""))
+                details.extend(_running_lines(out, g, holders, holder, job_text))
             elif group_counts["queued"]:
                 details.append(f"  queued: {g.label}: {job_text}")
             elif group_counts["failed"]:
