@@ -89,6 +89,21 @@ def _copy_step(src: Path, dst: Path) -> int:
     raise OSError(f"{src}: the checkpoint changed during {COPY_TRIES} copies; park it again")
 
 
+def _copy_if_newer(src: Path, dst: Path) -> int:
+    """Put the newest save of checkpoint folder `src` at checkpoint folder `dst` if it is
+    newer than `dst`'s (through `.<dst>.tmp` beside it and `_replace`); returns its
+    intervals, 0 if nothing was copied."""
+    if checkpoint.saved_intervals(src) <= checkpoint.saved_intervals(dst):
+        return 0
+    tmp = dst.with_name(f".{dst.name}.tmp")
+    step = _copy_step(src, tmp)
+    if step:
+        _replace(tmp, dst)
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return step
+
+
 def _replace(tmp: Path, final: Path) -> None:
     """Put folder `tmp` at `final`, dropping what was there: after a crash either the old
     folder or the new one is at `final` (an `.old` or `.tmp` beside it is debris)."""
@@ -157,14 +172,20 @@ def read_record(target: Path) -> dict | None:
         return None
 
 
+def _open_records(out: Path):
+    """(folder, parked.json) of every parked checkpoint of store `out` whose group's runs are
+    not all recorded."""
+    for target in sorted((Path(out) / PARKED).glob("[!.]*")):
+        record = read_record(target)
+        if record is not None and not _is_done(out, record["run_ids"]):
+            yield target, record
+
+
 def waiting(out: Path) -> list[str]:
     """A line per parked checkpoint of store `out` whose group is not yet recorded, for
     `vebench status`: what it is, how far it got, when and on what CPU it was parked."""
     lines = []
-    for target in sorted((Path(out) / PARKED).glob("[!.]*")):
-        record = read_record(target)
-        if record is None or _is_done(out, record["run_ids"]):
-            continue
+    for _, record in _open_records(out):
         seeds = ", ".join(map(str, record.get("seeds", [])))
         lines.append(
             f"  parked: {record['label']} (seeds {seeds}): checkpoint after interval "
@@ -177,19 +198,10 @@ def waiting(out: Path) -> list[str]:
 def unpark_group(out: Path, key: str) -> int:
     """Copy group `key`'s parked checkpoint into DIR/.work/<key>/checkpoint if it is newer
     than the one there (which it replaces); returns the intervals copied, 0 if none."""
-    target = parked_dir(out, key)
-    parked = checkpoint.saved_intervals(target / checkpoint.CHECKPOINT_DIR)
-    work = locks.group_dir(out, key)
-    if not parked or parked <= checkpoint.saved_intervals(work / checkpoint.CHECKPOINT_DIR):
-        return 0
-    tmp = work / ".checkpoint.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    step = _copy_step(target / checkpoint.CHECKPOINT_DIR, tmp)
-    if not step:
-        shutil.rmtree(tmp, ignore_errors=True)
-        return 0
-    _replace(tmp, work / checkpoint.CHECKPOINT_DIR)
-    return step
+    return _copy_if_newer(
+        parked_dir(out, key) / checkpoint.CHECKPOINT_DIR,
+        locks.group_dir(out, key) / checkpoint.CHECKPOINT_DIR,
+    )
 
 
 def unpark(out: Path) -> list[Parked]:
@@ -198,10 +210,7 @@ def unpark(out: Path) -> list[Parked]:
     or to resume by hand)."""
     out = Path(out)
     restored = []
-    for target in sorted((out / PARKED).glob("[!.]*")):
-        record = read_record(target)
-        if record is None or _is_done(out, record["run_ids"]):
-            continue
+    for target, record in _open_records(out):
         step = unpark_group(out, target.name)
         if step:
             restored.append(Parked(target.name, record["label"], step, _size(target)))
