@@ -8,6 +8,7 @@ through `results.write_run`."""
 import errno
 import json
 import os
+import pickle
 import select
 import signal
 import subprocess
@@ -22,7 +23,7 @@ from typer.testing import CliRunner
 
 from vebench import interrupts, results, runner
 from vebench import suite as suites
-from vebench.cli import app
+from vebench.cli import app, parse_duration
 from vebench.spec import RunSpec, run_id
 
 VEBENCH = Path(sys.executable).parent / "vebench"
@@ -402,6 +403,67 @@ def test_an_interrupt_save_returns_only_once_its_line_is_written(tmp_path, monke
     ckpt.save_for_interrupt()  # the main thread's, as the interrupt leaves the training
     assert written == [f"checkpoint after interval 1 kept in {tmp_path}: run again to resume"]
     watcher.join(10)
+
+
+def test_a_stop_time_stops_only_an_interval_whose_margin_does_not_fit(tmp_path, monkeypatch):
+    """100 s left before the stop time: an interval expected to take 80 s fits (1.25 x 80 =
+    100 s), one of 80.1 s does not: the state of the intervals done is saved and
+    `StoppedForTime` says what and why, and survives pickling (a `--jobs` worker raises it to
+    the runner). Without a stop time nothing stops."""
+    from vebench import checkpoint
+
+    assert checkpoint.STOP_MARGIN == 1.25
+    ckpt = checkpoint.TrainCheckpoint(tmp_path, 0, "fingerprint", stop_at=1000.0)
+    saves = []
+    monkeypatch.setattr(ckpt, "save_latest", lambda: saves.append(3) or 3)  # no orbax here
+    monkeypatch.setattr(checkpoint, "_now", lambda: 900.0)
+    ckpt.stop_if_late(3, 80.0)
+    assert saves == []
+    with pytest.raises(checkpoint.StoppedForTime) as stop:
+        ckpt.stop_if_late(3, 80.1)
+    assert saves == [3]
+    line = (
+        f"stopped before interval 4: expected to take 80s, 100s left; checkpoint after "
+        f"interval 3 kept in {tmp_path}"
+    )
+    assert str(stop.value) == line
+    again = pickle.loads(pickle.dumps(stop.value))
+    assert (again.done, again.expected_s, again.left_s, str(again)) == (3, 80.1, 100.0, line)
+    checkpoint.TrainCheckpoint(tmp_path, 0, "fingerprint").stop_if_late(3, 1e9)
+
+
+@pytest.mark.parametrize(
+    "text,seconds",
+    [("5400", 5400), ("45s", 45), ("90m", 5400), ("2h", 7200), ("2h30m", 9000), ("1h5m30s", 3930)],
+)
+def test_a_duration_is_seconds_or_hours_minutes_seconds(text, seconds):
+    assert parse_duration(text) == seconds
+
+
+@pytest.mark.parametrize("text", ["0", "0m", "", "2x", "m", "30m2h", "-5m", "1.5h", "2 h"])
+def test_stop_after_refuses_a_bad_duration_with_exit_2_writing_nothing(tiny, tmp_path, text):
+    with pytest.raises(ValueError):
+        parse_duration(text)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(
+        app, ["run", str(tiny), "--scale", "smoke", "--out", str(out), "--stop-after", text]
+    )
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert result.exit_code == 2 and len(lines) == 1, result.output
+    assert lines[0].startswith(f"vebench: error: bad --stop-after {text!r}; allowed: a duration")
+    assert not out.exists()
+
+
+def test_stop_after_is_refused_with_slurm_which_has_its_own_limit(tiny, tmp_path):
+    out = tmp_path / "out"
+    result = CliRunner().invoke(
+        app,
+        ["run", str(tiny), "--scale", "smoke", "--out", str(out), "--executor", "slurm"]
+        + ["--stop-after", "1h"],
+    )
+    assert result.exit_code == 2, result.output
+    assert "--stop-after is for --executor local; with slurm: --time-limit" in result.output
+    assert not out.exists()
 
 
 @pytest.mark.parametrize(

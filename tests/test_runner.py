@@ -326,6 +326,55 @@ def test_default_jobs_is_bounded_by_cores_and_memory(tiny, tmp_path, monkeypatch
     assert all(runner.group_memory_bytes(p) > runner.WORKER_BASE_BYTES for p in smoke)
 
 
+def test_a_group_stopped_for_its_stop_time_records_nothing_and_the_runner_goes_on(
+    tiny, tmp_path, monkeypatch
+):
+    """Each group's training stops before its interval 2 (`StoppedForTime`): the runner says so
+    for each group (it goes on to the next: that one's intervals may be shorter), records
+    nothing, releases the claims, keeps the groups to train, and exits 75 (EX_TEMPFAIL)."""
+
+    class StopsAfterOneInterval:
+        def train(self, seeds, on_interval, ckpt):
+            raise checkpoint.StoppedForTime(1, 80.0, 10.0, str(ckpt.directory))
+
+    monkeypatch.setattr("vebench.experiment.make_train", lambda spec: StopsAfterOneInterval())
+    scale = suites.load(str(tiny)).scale("smoke")
+    lines: list[str] = []
+    summary = runner.run_scale(scale, tmp_path, lines.append, stop_at=2e9)
+    assert (summary.stopped, summary.complete, summary.failed) == (4, 0, 0)
+    assert summary.exit_code == runner.STOPPED_EXIT == 75
+    assert summary.line().endswith(", 4 stopped for --stop-after (run again to resume)")
+    for i, group in enumerate(scale.groups, 1):
+        directory = tmp_path / ".work" / group_key(group) / "checkpoint"
+        assert (
+            f"  group {i}: stopped before interval 2: expected to take 80s, 10s left; "
+            f"checkpoint after interval 1 kept in {directory}; nothing of it recorded, run "
+            "again to resume (--stop-after)"
+        ) in lines, lines
+        with locks.claim_group(tmp_path, group_key(group)) as claim:
+            assert claim is not None  # released
+    assert results.completed_run_ids(tmp_path) == set()
+    assert [p.todo for p in runner.plan(scale, tmp_path)] == [(0, 1), (0, 1)]
+
+
+def test_stop_after_ends_an_interval_still_running_at_the_limit(tiny, reference, tmp_path):
+    """`--stop-after 1s`: the limit passes while the first group's first interval (whose
+    length nothing gives in advance) is being compiled or trained; the command says so and
+    ends as SIGTERM ends it (status 143), recording nothing."""
+    _, cache = reference
+    out = tmp_path / "out"
+    done = subprocess.run(
+        vebench_run(tiny, out, cache, "--stop-after", "1s"),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 143, done.stderr[-3000:]
+    assert "vebench: --stop-after 1s reached inside an interval: stopping" in done.stderr
+    assert "interrupted (SIGTERM): the runs written so far are kept" in done.stderr
+    assert results.completed_run_ids(out) == set()
+
+
 def test_a_run_that_raises_is_recorded_failed_and_retried(tiny, tmp_path, monkeypatch):
     def broken(spec):
         raise RuntimeError("simulated failure")

@@ -346,7 +346,7 @@ def test_a_group_leaves_a_run_a_one_seed_group_is_training_to_it(
     ref, _ = reference
     trained = []
 
-    def fake_train(group, out, tags, on_interval, every, work, todo):
+    def fake_train(group, out, tags, on_interval, every, stop_at, work, todo):
         trained.append(todo)
         return groups.Outcome("recorded", [])
 
@@ -388,7 +388,7 @@ def test_a_group_checks_and_announces_its_runs_under_the_store_lock(
     one = dataclasses.replace(g2, seeds=g2.seeds[1:])
     trained, training, finish = [], threading.Event(), threading.Event()
 
-    def fake_train(group, out, tags, on_interval, every, work, todo):
+    def fake_train(group, out, tags, on_interval, every, stop_at, work, todo):
         trained.append((group.seeds, todo, json.loads((work / "group.json").read_text())))
         if group.seeds == g2.seeds:  # group 2 trains until the test lets it finish
             training.set()

@@ -12,7 +12,7 @@ from tiny_suite import INTERVAL_METRICS
 from vebench import results
 from vebench.experiment import train_and_record
 from vebench.spec import RunSpec
-from vebench.train import is_host_measurement, make_train
+from vebench.train import expected_interval_s, is_host_measurement, make_train
 
 TINY = dict(
     env="point_mass",
@@ -247,6 +247,44 @@ def test_a_run_resumed_from_its_checkpoint_equals_an_uninterrupted_run(tmp_path)
     other = TrainCheckpoint(tmp_path / "ckpt", 0, "group-b")
     assert other.restore(jax.eval_shape(lambda: full.final_state)) is None
     assert not (tmp_path / "ckpt").exists()  # another computation's state is deleted
+
+
+def test_the_expected_interval_scales_training_by_iterations_and_adds_the_fixed_phases():
+    """Interval 3 of 75 iterations after one of 50 that trained 100 s and evaluated 10 s:
+    100 * 75 / 50 + 10 = 160 s; with a 5 s target-variance analysis, 165 s."""
+    last = {"time_train_s": np.array([100.0, 100.0]), "time_eval_s": np.array([10.0, 10.0])}
+    assert expected_interval_s(last, 50, 75) == pytest.approx(160.0)
+    assert expected_interval_s({**last, "time_tv_s": np.array([5.0, 5.0])}, 50, 75) == 165.0
+
+
+def test_a_stop_time_saves_the_last_interval_and_stops_before_the_next(
+    tmp_path, sac_trainer, monkeypatch
+):
+    """A stop time reached at the end of interval 1 (the checkpoint's clock set to it): the
+    training saves interval 1 and raises `StoppedForTime` before interval 2, with interval 2's
+    expected length; resumed without a stop time it trains interval 2 alone and equals an
+    uninterrupted run bit for bit (wall times aside). The first interval starts whatever the
+    clock says: it has no interval before it to go by."""
+    from vebench import checkpoint
+
+    full = sac_trainer.train([0, 1])
+    seen: dict[int, dict] = {}
+    ckpt = checkpoint.TrainCheckpoint(tmp_path / "ckpt", 0, "group", stop_at=1000.0)
+    monkeypatch.setattr(checkpoint, "_now", lambda: 1000.0)
+    with pytest.raises(checkpoint.StoppedForTime) as stop:
+        sac_trainer.train([0, 1], lambda i, row: seen.setdefault(i, row), ckpt)
+    assert list(seen) == [0]
+    iters = sac_trainer.interval_iters
+    assert (stop.value.done, stop.value.left_s) == (1, 0.0)
+    assert stop.value.expected_s == expected_interval_s(seen[0], iters[0], iters[1])
+    assert checkpoint.saved_intervals(tmp_path / "ckpt") == 1
+    resumed = sac_trainer.train(
+        [0, 1], None, checkpoint.TrainCheckpoint(tmp_path / "ckpt", 0, "group")
+    )
+    assert resumed.resumed_from == 1
+    for name, values in full.metrics.items():
+        if not is_host_measurement(name):
+            np.testing.assert_array_equal(resumed.metrics[name], values, err_msg=name)
 
 
 def test_at_h0_the_learned_model_is_not_fitted_and_the_agent_is_unchanged():

@@ -11,6 +11,10 @@ orbax writes a checkpoint to a temporary directory and renames it into place, so
 saving leaves the previous checkpoint; only the newest is kept. A checkpoint whose fingerprint
 (spec, seeds, code commit) differs from the run's is ignored: a changed spec or code never
 resumes from another's state (it is deleted, and this run checkpoints afresh).
+
+A checkpoint may also carry a stop time (`vebench run --stop-after`): before each interval the
+training asks `stop_if_late` whether that interval, as long as the last one was, would end after
+it; if so the state of the intervals done is saved and `StoppedForTime` ends the training.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import contextlib
 import os
 import shutil
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -26,16 +31,45 @@ import numpy as np
 
 CHECKPOINT_DIR = "checkpoint"  # a group's checkpoints, in its folder of DIR/.work
 _ACTIVE: TrainCheckpoint | None = None  # the checkpoint of the training now running, if any
+# An interval is taken not to fit before the stop time unless this multiple of its expected
+# length does: one group's intervals differ in length by up to 1.19x within a session
+# (InvertedPendulum particles, SAC-AE learned H = 20 on one core: 711-844 s), and the save
+# after the stop takes seconds.
+STOP_MARGIN = 1.25
+_now = time.time  # the clock `stop_if_late` reads (the tests set it)
+
+
+class StoppedForTime(Exception):
+    """The training stopped before interval `done` + 1: it was expected to take `expected_s`
+    seconds and `left_s` were left before the stop time; the checkpoint in `directory` holds
+    the `done` intervals before it. Picklable (a `--jobs` worker raises it to the runner)."""
+
+    def __init__(self, done: int, expected_s: float, left_s: float, directory: str):
+        super().__init__(done, expected_s, left_s, directory)
+        self.done = done
+        self.expected_s = expected_s
+        self.left_s = left_s
+        self.directory = directory
+
+    def __str__(self) -> str:
+        return (
+            f"stopped before interval {self.done + 1}: expected to take {self.expected_s:.0f}s, "
+            f"{max(self.left_s, 0):.0f}s left; checkpoint after interval {self.done} kept in "
+            f"{self.directory}"
+        )
 
 
 class TrainCheckpoint:
     """Saving and restoring one seed group's training in `directory`, every `every` intervals
-    (0: only when asked, `save_latest`). `fingerprint` identifies the group's computation."""
+    (0: only when asked, `save_latest`). `fingerprint` identifies the group's computation.
+    `stop_at`: the time (seconds since the epoch, `time.time`) by which the training is to have
+    stopped (`stop_if_late`); None: no limit."""
 
-    def __init__(self, directory: Path, every: int, fingerprint: str):
+    def __init__(self, directory: Path, every: int, fingerprint: str, stop_at: float | None = None):
         self.directory = Path(directory)
         self.every = every
         self.fingerprint = fingerprint
+        self.stop_at = stop_at
         self._manager = None
         self._latest: tuple[int, Any, list[dict], dict] | None = None  # offered, maybe unsaved
         self.saved_at = 0  # intervals done in the newest checkpoint on disk
@@ -103,6 +137,19 @@ class TrainCheckpoint:
                     self.save_latest()
         if stopping:  # interrupted: record nothing more; the watcher ends the process
             threading.Event().wait()
+
+    def stop_if_late(self, done: int, expected_s: float) -> None:
+        """Before the interval after `done`, expected to take `expected_s` seconds: where
+        `STOP_MARGIN` times that would end after `stop_at`, save the state of the `done`
+        intervals (offered, or restored) and raise `StoppedForTime`."""
+        if self.stop_at is None:
+            return
+        left = self.stop_at - _now()
+        if STOP_MARGIN * expected_s <= left:
+            return
+        with self._lock:
+            saved = self.save_latest()
+        raise StoppedForTime(saved, expected_s, left, str(self.directory))
 
     def save_latest(self) -> int:
         """Save the newest offered state if it is newer than the saved one; returns the

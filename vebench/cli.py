@@ -7,6 +7,7 @@ before anything is written.
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 import time
@@ -233,6 +234,26 @@ def chosen_plan(
     return loaded, chosen
 
 
+_DURATION = re.compile(r"(?:(\d+)h)?(?:(\d+)m)?(?:(\d+)s)?")
+
+
+def parse_duration(text: str) -> int:
+    """Seconds of a duration written as seconds (5400) or with units h, m, s in that order
+    (90m, 2h, 2h30m, 1h5m30s); ValueError for anything else, and for no time at all."""
+    text = text.strip()
+    if text.isdigit():
+        seconds = int(text)
+    else:
+        match = _DURATION.fullmatch(text)
+        if match is None or not any(match.groups()):
+            raise ValueError(text)
+        h, m, sec = (int(g or 0) for g in match.groups())
+        seconds = 3600 * h + 60 * m + sec
+    if seconds <= 0:
+        raise ValueError(text)
+    return seconds
+
+
 @app.command("run")
 def run_cli(
     suite: Annotated[str, typer.Argument(help="a suite name (see `vebench list`) or a .toml path")],
@@ -289,6 +310,15 @@ def run_cli(
             "Ctrl-C or SIGTERM)"
         ),
     ] = 2,  # vebench.group.CHECKPOINT_EVERY (not imported: the CLI starts without pandas)
+    stop_after: Annotated[
+        str | None,
+        typer.Option(
+            help="stop within this time (e.g. 2h30m, 90m, 5400s): no log interval starts that, "
+            "as long as the group's last, would end later, and one still running then is "
+            "interrupted as by SIGTERM; the last completed interval of each group is kept "
+            "and the same command resumes (exit status 75 if runs are left)"
+        ),
+    ] = None,
     executor: Annotated[
         str, typer.Option(help="local (this machine) or slurm (one job per seed group)")
     ] = "local",
@@ -320,10 +350,22 @@ def run_cli(
     nodes. --executor slurm submits one Slurm job per seed group instead (`vebench status OUT`
     shows them); running the command again submits only what is neither done nor queued.
 
-    Exit status: 0 if no run failed, 1 if any failed, 2 for bad input (nothing written).
+    Exit status: 0 if no run failed, 1 if any failed, 2 for bad input (nothing written), 75
+    if --stop-after stopped groups with their checkpoints kept, 143 if it had to interrupt an
+    interval (its group's last completed interval kept).
     """
     from vebench import runner
 
+    started = time.time()
+    stop_at = None
+    if stop_after is not None:
+        try:
+            stop_at = started + parse_duration(stop_after)
+        except ValueError:
+            fail(
+                f"bad --stop-after {stop_after!r}; allowed: a duration above 0, in seconds "
+                "(5400) or with units h, m, s in that order (90m, 2h30m, 1h5m30s)"
+            )
     loaded, chosen = chosen_plan(suite, scale, only, seeds, seeds_apart)
     if jobs is not None and not 1 <= jobs <= runner.MAX_JOBS:
         fail(f"bad --jobs {jobs}; allowed: an integer from 1 to {runner.MAX_JOBS}")
@@ -334,6 +376,8 @@ def run_cli(
         fail("--jobs is for --executor local; allowed with slurm: --max-jobs-in-flight")
     if executor == "slurm" and pin_workers:
         fail("--pin-workers is for --executor local; with slurm: --cpus-per-job")
+    if executor == "slurm" and stop_after is not None:
+        fail("--stop-after is for --executor local; with slurm: --time-limit (per job)")
     if executor == "slurm":
         from vebench import slurm
 
@@ -360,6 +404,11 @@ def run_cli(
     jobs = runner.default_jobs(plans) if jobs is None else jobs
     kept = "the runs written so far are kept; run the same command again to resume"
     with interrupts.interruptible(kept):
+        limit = None
+        if stop_at is not None:
+            limit = interrupts.terminate_at(
+                stop_at, f"vebench: --stop-after {stop_after} reached inside an interval: stopping"
+            )
         try:
             summary = runner.run_scale(
                 chosen,
@@ -371,9 +420,13 @@ def run_cli(
                 cache_dir=cache_dir,
                 checkpoint_every=checkpoint_every,
                 suite_source=source,
+                stop_at=stop_at,
             )
         except outputs.WriteError as exc:
             write_failed(exc)
+        finally:
+            if limit is not None:
+                limit.cancel()
     typer.echo(f"summary: {summary.line()}; results: {out / 'runs.csv'} and {out / 'metrics.csv'}")
     raise typer.Exit(summary.exit_code)
 

@@ -12,7 +12,7 @@ import numpy as np
 import pandas as pd
 
 from vebench import results
-from vebench.checkpoint import TrainCheckpoint
+from vebench.checkpoint import StoppedForTime, TrainCheckpoint
 from vebench.spec import RunSpec, run_id
 from vebench.train import TrainResult, make_train
 
@@ -140,7 +140,8 @@ def train_and_record(
     to its tables). `checkpoint`: resume from and save mid-run state (`Trainer.train`).
 
     A run that raises is recorded with status 'failed' and its error; nothing is re-raised
-    except KeyboardInterrupt. Returns the rows written.
+    except KeyboardInterrupt and the checkpoint's `StoppedForTime` (nothing is written then).
+    Returns the rows written.
     """
     spec = spec.resolve()
     prov = results.provenance()  # the code that runs is the code at the start
@@ -149,7 +150,7 @@ def train_and_record(
         trainer = make_train(spec)
         t_train = time.perf_counter()
         result = trainer.train(seeds, on_interval, checkpoint)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, StoppedForTime):
         raise
     except Exception as exc:  # a failed run is a result, recorded with its error
         rows = run_rows(

@@ -107,10 +107,13 @@ def train_group(
     tags: dict,
     on_interval: Callable[[int, dict], None] | None = None,
     checkpoint_every: int = CHECKPOINT_EVERY,
+    stop_at: float | None = None,
 ) -> Outcome:
     """Claim, train and record `group` in store `out` (see the module docstring).
     `checkpoint_every`: intervals between checkpoints; 0 saves only on a scheduler's signal
-    (`vebench.checkpoint.save_active`). `tags` (suite, scale) go into every run row."""
+    (`vebench.checkpoint.save_active`). `tags` (suite, scale) go into every run row.
+    `stop_at` (seconds since the epoch): stop before an interval that would end after it,
+    raising `checkpoint.StoppedForTime` with the group's state saved and nothing recorded."""
     out = Path(out)
     key = group_key(group)
     with locks.claim_group(out, key) as claim:
@@ -128,11 +131,11 @@ def train_group(
                 )
         if left and not todo:
             return Outcome("running elsewhere", holder=next(iter(left.values())))
-        outcome = (
-            _train_claimed(group, out, tags, on_interval, checkpoint_every, claim.dir, todo)
-            if todo
-            else Outcome("already done")
-        )
+        outcome = Outcome("already done")
+        if todo:
+            outcome = _train_claimed(
+                group, out, tags, on_interval, checkpoint_every, stop_at, claim.dir, todo
+            )
         outcome.elsewhere = left
     if outcome.state == "already done" or all(r["status"] in DONE for r in outcome.rows):
         # Safe once the claim has ended: a writer that claims the group now finds it done.
@@ -141,7 +144,7 @@ def train_group(
     return outcome
 
 
-def _train_claimed(group, out, tags, on_interval, every, work: Path, todo) -> Outcome:
+def _train_claimed(group, out, tags, on_interval, every, stop_at, work: Path, todo) -> Outcome:
     """`train_group`'s work with the claim held and announced (work/group.json): train the
     whole group into work/staging, copy the runs of seeds `todo` into `out`, append them to
     its tables."""
@@ -150,9 +153,15 @@ def _train_claimed(group, out, tags, on_interval, every, work: Path, todo) -> Ou
     staging = work / "staging"
     shutil.rmtree(staging, ignore_errors=True)  # a dead holder's partial writes
     parking.unpark_group(out, work.name)  # a checkpoint parked on another machine, if newer
-    ckpt = checkpoint.TrainCheckpoint(work / checkpoint.CHECKPOINT_DIR, every, fingerprint(group))
-    with checkpoint.active(ckpt):
-        rows = train_and_record(group.spec, list(group.seeds), staging, on_interval, tags, ckpt)
+    ckpt = checkpoint.TrainCheckpoint(
+        work / checkpoint.CHECKPOINT_DIR, every, fingerprint(group), stop_at
+    )
+    try:
+        with checkpoint.active(ckpt):
+            rows = train_and_record(group.spec, list(group.seeds), staging, on_interval, tags, ckpt)
+    except checkpoint.StoppedForTime:
+        ckpt.close()  # its checkpoint stays for the next run; the claim ends with the block
+        raise
     keep = [r for r in rows if r["seed"] in todo]
     for row in keep:
         results.copy_run(staging, out, row["run_id"])

@@ -20,6 +20,9 @@ of its last completed interval there (`vebench.checkpoint.active`), so Ctrl-C or
 loses at most the interval in flight. A runner waiting for its `--jobs` workers to save holds
 the end off meanwhile (`exit_held`).
 
+`terminate_at(when, line)` is a command's own time limit (`vebench run --stop-after`): at
+`when` it writes `line` and sends the process SIGTERM, which then ends as above.
+
 `act_at_once(sig)` uses the same watcher for a scheduler's signal whose Python handler must not
 wait for the program either: submitit's SIGUSR2 handler (a Slurm job's time limit or
 pre-emption) saves a checkpoint and requeues the job, and Slurm kills the job `--signal-delay`
@@ -34,6 +37,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Callable
 
@@ -211,3 +215,20 @@ def interruptible(what: str):
         yield
     except KeyboardInterrupt as exc:
         exit_interrupted(signal_of(exc), what)
+
+
+def terminate_at(when: float, line: str) -> threading.Timer:
+    """At `when` (seconds since the epoch) write `line` on stderr and send this process
+    SIGTERM, as a batch scheduler's time limit would (`install` decides what SIGTERM does: a
+    training saves its last completed interval). Returns the started timer; `cancel()` it once
+    the work is done."""
+
+    def fire() -> None:
+        with contextlib.suppress(OSError):
+            os.write(2, f"{line}\n".encode())
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    timer = threading.Timer(max(when - time.time(), 0.0), fire)
+    timer.daemon = True
+    timer.start()
+    return timer

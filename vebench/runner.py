@@ -13,6 +13,12 @@ runs are never rewritten. The numbers of every run then equal those of an uninte
 Any number of runners (and Slurm jobs) can share DIR: each group is claimed by the one process
 that trains it, and a runner that finds a group claimed skips it as running elsewhere.
 
+With `stop_at` (`vebench run --stop-after`) a group stops before a log interval that, as long
+as its last one, would end after that time, its state saved (`checkpoint.StoppedForTime`); the
+runner records nothing of it, goes on to the next group and exits with `STOPPED_EXIT`. A group's
+first interval has no length to go by: it starts, and the command's own limit (SIGTERM at the
+stop time, `interrupts.terminate_at`) ends it if it runs past.
+
 With `jobs` > 1 the runner trains that many seed groups at once, each in its own worker process
 (spawned: a fresh JAX per worker, the same XLA settings, so the same numbers as one at a time).
 With `pin_workers`, each is pinned to a slice of the cores of its own (`vebench.placement`:
@@ -35,7 +41,7 @@ from collections.abc import Callable
 from concurrent import futures
 from pathlib import Path
 
-from vebench import interrupts, placement, results
+from vebench import checkpoint, interrupts, placement, results
 from vebench.group import CHECKPOINT_EVERY, DONE, Outcome, train_group
 from vebench.suite import Scale, SeedGroup, format_seeds
 
@@ -51,6 +57,11 @@ class GroupPlan:
     damaged: tuple[int, ...] = ()  # in `todo`: recorded but failing the store's check
 
 
+# The exit status of a command stopped for its stop time with runs left to train (sysexits.h's
+# EX_TEMPFAIL: a temporary failure, to be retried; running the same command again resumes).
+STOPPED_EXIT = 75
+
+
 @dataclasses.dataclass
 class Summary:
     complete: int = 0
@@ -58,10 +69,11 @@ class Summary:
     failed: int = 0
     skipped: int = 0  # already done in DIR
     elsewhere: int = 0  # runs of groups another process was training
+    stopped: int = 0  # runs of groups stopped for the stop time, their checkpoints kept
 
     @property
     def exit_code(self) -> int:
-        return 1 if self.failed else 0
+        return 1 if self.failed else STOPPED_EXIT if self.stopped else 0
 
     def line(self) -> str:
         line = (
@@ -70,6 +82,8 @@ class Summary:
         )
         if self.elsewhere:
             line += f", {self.elsewhere} training in another process (not waited for)"
+        if self.stopped:
+            line += f", {self.stopped} stopped for --stop-after (run again to resume)"
         return line
 
 
@@ -161,8 +175,11 @@ def _start_worker(progress, cores) -> None:
         os._exit(1)
 
 
-def _worker(group: SeedGroup, out: str, tags: dict, label: str, cache, every: int) -> Outcome:
-    """In a worker process: train one group into the store; progress lines go to the runner."""
+def _worker(
+    group: SeedGroup, out: str, tags: dict, label: str, cache, every: int, stop_at: float | None
+) -> Outcome:
+    """In a worker process: train one group into the store; progress lines go to the runner
+    (a `checkpoint.StoppedForTime` as well, raised there by the pool)."""
     from vebench.cli import prepare_jax
 
     prepare_jax(Path(cache) if cache else None)
@@ -170,7 +187,7 @@ def _worker(group: SeedGroup, out: str, tags: dict, label: str, cache, every: in
     def on_interval(k: int, row: dict) -> None:
         _PROGRESS.put(f"  [{label}]{_interval_line(group.spec, k, row)[1:]}")
 
-    return train_group(group, Path(out), tags, on_interval, every)
+    return train_group(group, Path(out), tags, on_interval, every, stop_at)
 
 
 # How long an interrupted runner waits for each worker to save its checkpoint and end (the
@@ -227,12 +244,15 @@ def run_scale(
     cache_dir: Path | None = None,
     checkpoint_every: int = CHECKPOINT_EVERY,
     suite_source: str = "",
+    stop_at: float | None = None,
 ) -> Summary:
     """Train every run of `scale` not done in `out`, `jobs` seed groups at once, with progress
     through `echo`. `store`: the store's contents when the caller has read them already (each
     read checks every file). `pin_workers`: each worker on a core slice of its own
     (`vebench.placement`). `cache_dir`: the workers' JAX compilation cache (jobs > 1).
-    `checkpoint_every`: intervals between mid-run checkpoints (`vebench.group`)."""
+    `checkpoint_every`: intervals between mid-run checkpoints (`vebench.group`). `stop_at`
+    (seconds since the epoch): the time by which every group is to have stopped (see the
+    module docstring)."""
     out = Path(out)
     store = results.read_store(out) if store is None else store
     plans = plan(scale, out, store)
@@ -290,22 +310,39 @@ def run_scale(
             total_left = len(outcome.rows) + len(outcome.elsewhere)
         finished += total_left
 
+    def stopped(i: int, p: GroupPlan, stop: checkpoint.StoppedForTime) -> None:
+        echo(f"  group {i}: {stop}; nothing of it recorded, run again to resume (--stop-after)")
+        summary.stopped += len(p.todo)
+
     if jobs <= 1:
         for i, p in todo:
             started(i, p)
             spec = p.group.spec
-            outcome = train_group(
-                p.group,
-                out,
-                tags,
-                lambda k, row, s=spec: echo(_interval_line(s, k, row)),
-                checkpoint_every,
-            )
+            try:
+                outcome = train_group(
+                    p.group,
+                    out,
+                    tags,
+                    lambda k, row, s=spec: echo(_interval_line(s, k, row)),
+                    checkpoint_every,
+                    stop_at,
+                )
+            except checkpoint.StoppedForTime as stop:
+                stopped(i, p, stop)
+                continue
             recorded(i, p, outcome)
     else:
         # Runs of a group whose worker died are counted failed (exit status 1), not recorded.
         summary.failed += _run_parallel(
-            todo, out, jobs, slices, tags, cache_dir, checkpoint_every, echo, started, recorded
+            todo,
+            out,
+            jobs,
+            slices,
+            tags,
+            cache_dir,
+            (checkpoint_every, stop_at),
+            echo,
+            (started, recorded, stopped),
         )
     echo(f"[runs {finished}/{total}] finished in {_duration(time.perf_counter() - t0)}")
     return summary
@@ -352,12 +389,14 @@ def _resumed_note(row: dict, resumed_from: int) -> str:
 
 
 def _run_parallel(
-    todo, out: Path, jobs: int, slices, tags, cache_dir, every: int, echo, started, recorded
+    todo, out: Path, jobs: int, slices, tags, cache_dir, checkpoints, echo, callbacks
 ) -> int:
     """`todo`'s groups in a pool of `jobs` spawned workers (each pinned to one of `slices`
     where given, `placement.core_slices`), each claiming and recording its group in `out`
-    (`vebench.group.train_group`).
+    (`vebench.group.train_group`). `checkpoints`: (checkpoint_every, stop_at) of every group;
+    `callbacks`: `run_scale`'s (started, recorded, stopped) of a group.
     Returns the number of runs lost to workers that died."""
+    started, recorded, stopped = callbacks
     context = multiprocessing.get_context("spawn")
     lines = context.Queue()
     stop = threading.Event()
@@ -384,7 +423,7 @@ def _run_parallel(
         pending = {}
         for i, p in todo:
             cache = str(cache_dir) if cache_dir else None
-            fut = pool.submit(_worker, p.group, str(out), tags, f"group {i}", cache, every)
+            fut = pool.submit(_worker, p.group, str(out), tags, f"group {i}", cache, *checkpoints)
             pending[fut] = (i, p)
         queued = list(pending.items())
         for _fut, (i, p) in queued[:jobs]:
@@ -394,6 +433,9 @@ def _run_parallel(
             i, p = pending[fut]
             try:
                 outcome = fut.result()
+            except checkpoint.StoppedForTime as stop:
+                stopped(i, p, stop)
+                outcome = None
             except futures.process.BrokenProcessPool:
                 echo(
                     f"  group {i}: its worker died (killed, or out of memory: try fewer --jobs);"
@@ -401,7 +443,8 @@ def _run_parallel(
                 )
                 lost.append(len(p.todo))
                 continue
-            recorded(i, p, outcome)
+            if outcome is not None:
+                recorded(i, p, outcome)
             if announced < len(queued):
                 started(*queued[announced][1])
                 announced += 1

@@ -136,7 +136,10 @@ class Trainer:
 
         With `checkpoint`, training starts from its newest saved state when there is one (the
         intervals before it are not run again, their metric rows come from the checkpoint) and
-        the state is offered to it after every interval (`TrainCheckpoint.offer`).
+        the state is offered to it after every interval (`TrainCheckpoint.offer`). Before each
+        interval after the first (restored or trained), the checkpoint may stop the training
+        (`TrainCheckpoint.stop_if_late`, raising `StoppedForTime`) where the interval, as long
+        as the one before it (`expected_interval_s`), would end after its stop time.
 
         Compile time is measured apart (ahead-of-time lowering and compiling of each program);
         `phase_s` holds the wall time spent in prefill, training intervals and evaluation.
@@ -170,6 +173,9 @@ class Trainer:
             first_update_s = record["first_update_s"]
         shares = self._profile_phases(state, compiled) if self.spec.profile_phases else {}
         for i in range(start, self.spec.evals):
+            if checkpoint is not None and rows:  # a stop time: does interval i fit before it?
+                iters = self.interval_iters
+                checkpoint.stop_if_late(i, expected_interval_s(rows[-1], iters[i - 1], iters[i]))
             t0 = time.perf_counter()
             if i == 0:
                 first_update_s = t0 - t_start
@@ -211,6 +217,16 @@ class Trainer:
         return TrainResult(
             list(seeds), stacked, times["compile"], phase_s, state, first_update_s, start
         )
+
+
+def expected_interval_s(last: dict[str, np.ndarray], last_iters: int, next_iters: int) -> float:
+    """Seconds the next interval of `next_iters` collection iterations is expected to take,
+    from the metric row `last` of the one before it (`last_iters` iterations; each metric an
+    array over seeds): its training time scaled to the next interval's iterations, plus its
+    evaluation and target-variance analysis, which do not depend on them."""
+    per_iter = float(last["time_train_s"][0]) / max(last_iters, 1)
+    fixed = float(last["time_eval_s"][0]) + float(last.get("time_tv_s", [0.0])[0])
+    return per_iter * next_iters + fixed
 
 
 # Metrics that measure the host, not the run (wall times, load): two trainings of one spec and
