@@ -147,9 +147,7 @@ class TrainCheckpoint:
         left = self.stop_at - _now()
         if STOP_MARGIN * expected_s <= left:
             return
-        with self._lock:
-            saved = self.save_latest()
-        raise StoppedForTime(saved, expected_s, left, str(self.directory))
+        raise StoppedForTime(self.save_latest(), expected_s, left, str(self.directory))
 
     def save_latest(self) -> int:
         """Save the newest offered state if it is newer than the saved one; returns the

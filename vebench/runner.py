@@ -340,9 +340,12 @@ def run_scale(
             slices,
             tags,
             cache_dir,
-            (checkpoint_every, stop_at),
+            checkpoint_every,
+            stop_at,
             echo,
-            (started, recorded, stopped),
+            started,
+            recorded,
+            stopped,
         )
     echo(f"[runs {finished}/{total}] finished in {_duration(time.perf_counter() - t0)}")
     return summary
@@ -389,14 +392,24 @@ def _resumed_note(row: dict, resumed_from: int) -> str:
 
 
 def _run_parallel(
-    todo, out: Path, jobs: int, slices, tags, cache_dir, checkpoints, echo, callbacks
+    todo,
+    out: Path,
+    jobs: int,
+    slices,
+    tags,
+    cache_dir,
+    every: int,
+    stop_at: float | None,
+    echo,
+    started,
+    recorded,
+    stopped,
 ) -> int:
     """`todo`'s groups in a pool of `jobs` spawned workers (each pinned to one of `slices`
     where given, `placement.core_slices`), each claiming and recording its group in `out`
-    (`vebench.group.train_group`). `checkpoints`: (checkpoint_every, stop_at) of every group;
-    `callbacks`: `run_scale`'s (started, recorded, stopped) of a group.
+    (`vebench.group.train_group`), checkpointing every `every` intervals and stopping for
+    `stop_at`; `started`, `recorded`, `stopped`: `run_scale`'s reports of a group.
     Returns the number of runs lost to workers that died."""
-    started, recorded, stopped = callbacks
     context = multiprocessing.get_context("spawn")
     lines = context.Queue()
     stop = threading.Event()
@@ -423,7 +436,7 @@ def _run_parallel(
         pending = {}
         for i, p in todo:
             cache = str(cache_dir) if cache_dir else None
-            fut = pool.submit(_worker, p.group, str(out), tags, f"group {i}", cache, *checkpoints)
+            fut = pool.submit(_worker, p.group, str(out), tags, f"group {i}", cache, every, stop_at)
             pending[fut] = (i, p)
         queued = list(pending.items())
         for _fut, (i, p) in queued[:jobs]:

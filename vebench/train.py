@@ -174,8 +174,8 @@ class Trainer:
         shares = self._profile_phases(state, compiled) if self.spec.profile_phases else {}
         for i in range(start, self.spec.evals):
             if checkpoint is not None and rows:  # a stop time: does interval i fit before it?
-                iters = self.interval_iters
-                checkpoint.stop_if_late(i, expected_interval_s(rows[-1], iters[i - 1], iters[i]))
+                iters = self.interval_iters[i - 1], self.interval_iters[i]
+                checkpoint.stop_if_late(i, expected_interval_s(rows[-1], *iters))
             t0 = time.perf_counter()
             if i == 0:
                 first_update_s = t0 - t_start
